@@ -1,0 +1,1 @@
+"""Imitation learning with multiple paired inverse/forward models (thesis ch. 4-5)."""

@@ -1,0 +1,203 @@
+"""Errors for bad input and crash-safe output files, shared by every stage.
+
+Every stage promises: a bad file, option or config ends with one line naming the file,
+the place and what is wrong (``InputError``), and no half-written output ever appears
+under an output name (``OutputSet``: everything is written to hidden temp files first and
+renamed into place only once all of it is complete, the JSON report last).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import tempfile
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "InputError",
+    "OutputSet",
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "atomic_write_json",
+    "safe_name",
+    "to_json",
+    "TEMP_PREFIX",
+]
+
+#: Temp files start with this prefix (hidden, never mistaken for an output).
+TEMP_PREFIX = ".dance-tmp-"
+
+
+class InputError(Exception):
+    """A user-facing problem with an input file, option or config.
+
+    ``str(err)`` is ``FILE[:LINE]: what is wrong``; the CLI prints ``error: <that>`` and
+    exits with code 2, without a traceback.
+    """
+
+    def __init__(self, source: str | os.PathLike | None, message: str, line: int | None = None):
+        self.source = None if source is None else str(source)
+        self.message = message
+        self.line = line
+        super().__init__(self.__str__())
+
+    def __str__(self) -> str:  # noqa: D105
+        if self.source is None:
+            return self.message
+        where = self.source if self.line is None else f"{self.source}:{self.line}"
+        return f"{where}: {self.message}"
+
+
+_SAFE = re.compile(r"[^A-Za-z0-9._+-]+")
+
+
+def safe_name(name: str, what: str = "name") -> str:
+    """A file-name component derived from user input that cannot escape its folder."""
+    cleaned = _SAFE.sub("_", str(name)).strip("._")
+    if not cleaned:
+        raise InputError(None, f"{what} {name!r} gives an empty file name")
+    return cleaned
+
+
+def _temp_path(target: Path) -> Path:
+    fd, tmp = tempfile.mkstemp(prefix=TEMP_PREFIX + target.name + ".", dir=target.parent)
+    os.close(fd)
+    return Path(tmp)
+
+
+def _fsync_replace(tmp: Path, target: Path) -> None:
+    with open(tmp, "rb+") as fh:
+        os.fsync(fh.fileno())
+    os.replace(tmp, target)
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` via a temp file + rename (never half-written)."""
+    target = Path(path)
+    tmp = _temp_path(target)
+    try:
+        tmp.write_bytes(data)
+        _fsync_replace(tmp, target)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def to_json(obj: Any) -> str:
+    """Deterministic, human-readable JSON (sorted keys; NaN/inf become null)."""
+    return json.dumps(_json_clean(obj), indent=2, sort_keys=True, ensure_ascii=False) + "\n"
+
+
+def atomic_write_json(path: str | os.PathLike, obj: Any) -> None:
+    atomic_write_text(path, to_json(obj))
+
+
+def _json_clean(obj: Any) -> Any:
+    import numpy as np
+
+    if isinstance(obj, dict):
+        return {str(k): _json_clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_clean(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return [_json_clean(v) for v in obj.tolist()]
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        f = float(obj)
+        return f if math.isfinite(f) else None
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+class OutputSet:
+    """The files one stage writes, made visible together only when all are complete.
+
+    Usage::
+
+        with OutputSet(out_dir) as out:
+            df.to_parquet(out.path("x.markers.parquet"))   # writes a hidden temp file
+            out.write_json("x.ingest.json", report)       # the report: renamed last
+        # leaving the block without an exception renames everything into place;
+        # an exception (or a kill) leaves earlier outputs of the same names intact.
+
+    The report (``write_json``) is the commit record: it is removed first and renamed
+    last, so a report on disk always describes the data files beside it.
+    """
+
+    def __init__(self, directory: str | os.PathLike):
+        self.directory = Path(directory)
+        self._pending: list[tuple[Path, Path]] = []  # (temp, final), in write order
+        self._reports: list[tuple[Path, Path]] = []
+        try:
+            self.directory.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise InputError(self.directory, f"cannot create output folder ({exc.strerror})") from None
+        if not os.access(self.directory, os.W_OK | os.X_OK):
+            raise InputError(self.directory, "output folder is not writable")
+
+    def _final(self, name: str) -> Path:
+        final = (self.directory / name).resolve()
+        if final.parent != self.directory.resolve():
+            raise InputError(None, f"output name {name!r} would leave {self.directory}")
+        return final
+
+    def path(self, name: str) -> Path:
+        """A temp path to write ``name`` to; it becomes ``directory/name`` on commit."""
+        final = self._final(name)
+        try:
+            tmp = _temp_path(final)
+        except OSError as exc:
+            raise InputError(self.directory, f"cannot write output ({exc.strerror})") from None
+        self._pending.append((tmp, final))
+        return tmp
+
+    def write_bytes(self, name: str, data: bytes) -> None:
+        self.path(name).write_bytes(data)
+
+    def write_text(self, name: str, text: str) -> None:
+        self.write_bytes(name, text.encode("utf-8"))
+
+    def write_json(self, name: str, obj: Any) -> None:
+        """The stage's report; renamed into place after every other file."""
+        final = self._final(name)
+        tmp = _temp_path(final)
+        tmp.write_text(to_json(obj), encoding="utf-8")
+        self._reports.append((tmp, final))
+
+    def commit(self) -> None:
+        for _, final in self._reports:
+            final.unlink(missing_ok=True)
+        for tmp, final in self._pending + self._reports:
+            _fsync_replace(tmp, final)
+        self._pending.clear()
+        self._reports.clear()
+
+    def discard(self) -> None:
+        for tmp, _ in self._pending + self._reports:
+            tmp.unlink(missing_ok=True)
+        self._pending.clear()
+        self._reports.clear()
+
+    def __enter__(self) -> "OutputSet":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            try:
+                self.commit()
+            except BaseException:
+                self.discard()
+                raise
+        else:
+            self.discard()

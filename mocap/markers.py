@@ -1,0 +1,292 @@
+"""The one data model every capture stage takes and returns: a marker table.
+
+A ``MarkerTable`` is a time series of 3D marker positions (mm, NaN where missing) at a
+fixed rate, with named events and, per sample, where the value came from (``Status``):
+read as is, put back by relabelling, or filled. Readers produce it, cleaning stages
+return a new one, writers store it. Parquet is its file form (``write_markers`` /
+``read_markers``): QTM's own column naming ``<name> X/Y/Z`` plus ``frame`` and ``time``,
+with the rate, events and subject kept in the file's metadata so it stands alone.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from dataclasses import dataclass, field
+from enum import IntEnum
+from pathlib import Path
+
+import numpy as np
+
+from .files import InputError
+
+__all__ = [
+    "Event",
+    "Status",
+    "MarkerTable",
+    "write_markers",
+    "read_markers",
+    "SKELETONS",
+    "skeleton_edges",
+    "AXES",
+]
+
+AXES = ("X", "Y", "Z")
+_META_KEY = b"dance.markers"
+
+
+class Status(IntEnum):
+    """Where a sample's value came from."""
+
+    MISSING = 0
+    RAW = 1  # as recorded under this marker's name
+    RELABELLED = 2  # recorded under a fragment's name, merged back onto this marker
+    SPLINE = 3  # filled by interpolation in time
+    DONOR = 4  # filled from other markers (rigid body / PCA)
+
+
+@dataclass(frozen=True)
+class Event:
+    name: str
+    frame: int  # in the source's frame numbering
+    time: float  # seconds, on the table's time axis
+
+
+@dataclass
+class MarkerTable:
+    """Marker positions over time. ``positions[f, m]`` is marker ``names[m]`` at frame f."""
+
+    positions: np.ndarray  # (n_frames, n_markers, 3) float64, mm, NaN = missing
+    names: list[str]
+    frequency: float  # Hz
+    first_frame: int = 1  # the source's number of the first frame (QTM counts from 1)
+    time_start: float = 0.0  # time of the first frame, s
+    events: list[Event] = field(default_factory=list)
+    status: np.ndarray | None = None  # (n_frames, n_markers) uint8 of Status
+    subject: str | None = None
+    source: str = ""
+    format: str = ""
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.positions = np.asarray(self.positions, dtype=np.float64)
+        if self.positions.ndim != 3 or self.positions.shape[2] != 3:
+            raise ValueError(f"positions must be (frames, markers, 3), got {self.positions.shape}")
+        self.names = [str(n) for n in self.names]
+        if len(self.names) != self.positions.shape[1]:
+            raise ValueError("one name per marker column is required")
+        if self.status is None:
+            self.status = np.where(
+                np.isfinite(self.positions).all(axis=2), Status.RAW, Status.MISSING
+            ).astype(np.uint8)
+        else:
+            self.status = np.asarray(self.status, dtype=np.uint8)
+            if self.status.shape != self.positions.shape[:2]:
+                raise ValueError("status must be (frames, markers)")
+
+    # -- shape and time ---------------------------------------------------------------
+    @property
+    def n_frames(self) -> int:
+        return int(self.positions.shape[0])
+
+    @property
+    def n_markers(self) -> int:
+        return int(self.positions.shape[1])
+
+    @property
+    def frames(self) -> np.ndarray:
+        return self.first_frame + np.arange(self.n_frames, dtype=np.int64)
+
+    @property
+    def time(self) -> np.ndarray:
+        return self.time_start + np.arange(self.n_frames, dtype=np.float64) / self.frequency
+
+    @property
+    def duration(self) -> float:
+        return self.n_frames / self.frequency
+
+    # -- access -----------------------------------------------------------------------
+    def index(self, name: str) -> int:
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise KeyError(f"no marker named {name!r}") from None
+
+    def marker(self, name: str) -> np.ndarray:
+        """Positions of one marker, (n_frames, 3); a view into the table."""
+        return self.positions[:, self.index(name), :]
+
+    def missing(self) -> np.ndarray:
+        """(n_frames, n_markers) bool: sample not finite."""
+        return ~np.isfinite(self.positions).all(axis=2)
+
+    def replace(self, **changes) -> "MarkerTable":
+        """A new table with some fields changed (arrays are not copied unless given)."""
+        return dataclasses.replace(self, **changes)
+
+    def copy(self) -> "MarkerTable":
+        return self.replace(
+            positions=self.positions.copy(),
+            names=list(self.names),
+            status=self.status.copy(),
+            events=list(self.events),
+            meta=json.loads(json.dumps(self.meta, default=str)),
+        )
+
+    def select(self, names: list[str]) -> "MarkerTable":
+        """A table with only these markers, in this order."""
+        idx = [self.index(n) for n in names]
+        return self.replace(
+            positions=self.positions[:, idx, :].copy(), names=list(names), status=self.status[:, idx].copy()
+        )
+
+    def event_frame_index(self, event: Event) -> int:
+        """Row index of an event's frame (clipped to the table)."""
+        return int(np.clip(event.frame - self.first_frame, 0, self.n_frames - 1))
+
+
+# -- known marker sets: stick-figure edges for drawing ------------------------------------
+SKELETONS: dict[str, list[tuple[str, str]]] = {
+    # the 14-marker Pro Reflex set of the thesis (and of `dance synth ymca`)
+    "proreflex14": [
+        ("HEAD", "STERNUM"),
+        ("STERNUM", "R_SHOULDER"), ("STERNUM", "L_SHOULDER"),
+        ("R_SHOULDER", "R_ELBOW"), ("R_ELBOW", "R_WRIST"),
+        ("L_SHOULDER", "L_ELBOW"), ("L_ELBOW", "L_WRIST"),
+        ("R_SHOULDER", "R_HIP"), ("L_SHOULDER", "L_HIP"), ("R_HIP", "L_HIP"),
+        ("R_HIP", "R_KNEE"), ("R_KNEE", "R_ANKLE"),
+        ("L_HIP", "L_KNEE"), ("L_KNEE", "L_ANKLE"),
+    ],
+    # Vicon Plug-in-Gait full body
+    "plugin-gait": [
+        ("LFHD", "RFHD"), ("RFHD", "RBHD"), ("RBHD", "LBHD"), ("LBHD", "LFHD"),
+        ("C7", "CLAV"), ("CLAV", "STRN"), ("C7", "T10"),
+        ("C7", "RSHO"), ("C7", "LSHO"), ("CLAV", "RSHO"), ("CLAV", "LSHO"),
+        ("RSHO", "RUPA"), ("RUPA", "RELB"), ("RELB", "RFRM"), ("RFRM", "RWRA"), ("RWRA", "RWRB"),
+        ("RWRA", "RFIN"), ("RWRB", "RFIN"),
+        ("LSHO", "LUPA"), ("LUPA", "LELB"), ("LELB", "LFRM"), ("LFRM", "LWRA"), ("LWRA", "LWRB"),
+        ("LWRA", "LFIN"), ("LWRB", "LFIN"),
+        ("RASI", "LASI"), ("LASI", "LPSI"), ("LPSI", "RPSI"), ("RPSI", "RASI"),
+        ("RASI", "RTHI"), ("RTHI", "RKNE"), ("RKNE", "RTIB"), ("RTIB", "RANK"), ("RANK", "RHEE"),
+        ("RANK", "RTOE"), ("RHEE", "RTOE"),
+        ("LASI", "LTHI"), ("LTHI", "LKNE"), ("LKNE", "LTIB"), ("LTIB", "LANK"), ("LANK", "LHEE"),
+        ("LANK", "LTOE"), ("LHEE", "LTOE"),
+        ("STRN", "RASI"), ("STRN", "LASI"), ("T10", "RPSI"), ("T10", "LPSI"),
+    ],
+}
+
+
+def skeleton_edges(names: list[str]) -> tuple[str | None, list[tuple[int, int]]]:
+    """The best-matching known marker set and its edges as index pairs into ``names``.
+
+    A set matches when most of its markers are present; edges with a missing end are
+    dropped. Returns ``(None, [])`` for an unknown marker set.
+    """
+    position = {n: i for i, n in enumerate(names)}
+    best: tuple[str | None, list[tuple[int, int]]] = (None, [])
+    best_score = 0.0
+    for set_name, edges in SKELETONS.items():
+        wanted = {n for e in edges for n in e}
+        score = len(wanted & position.keys()) / len(wanted)
+        if score >= 0.6 and score > best_score:
+            kept = [(position[a], position[b]) for a, b in edges if a in position and b in position]
+            best, best_score = (set_name, kept), score
+    return best
+
+
+# -- Parquet ------------------------------------------------------------------------------
+def _column_names(names: list[str]) -> list[str]:
+    return [f"{n} {a}" for n in names for a in AXES]
+
+
+def write_markers(table: MarkerTable, path: str | os.PathLike) -> None:
+    """Write ``table`` as Parquet: ``frame``, ``time``, then ``<name> X/Y/Z`` in mm.
+
+    Writes ``path`` directly; wrap it in ``OutputSet`` (or pass a temp path) for an atomic
+    write. Status codes go in a compact uint8 column block (``<name> status``) so that a
+    later stage can tell raw from filled samples.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    arrays = [pa.array(table.frames), pa.array(table.time)]
+    fields = ["frame", "time"]
+    for m, name in enumerate(table.names):
+        for a, axis in enumerate(AXES):
+            arrays.append(pa.array(np.ascontiguousarray(table.positions[:, m, a])))
+            fields.append(f"{name} {axis}")
+    for m, name in enumerate(table.names):
+        arrays.append(pa.array(np.ascontiguousarray(table.status[:, m])))
+        fields.append(f"{name} status")
+    meta = {
+        "frequency_hz": table.frequency,
+        "first_frame": table.first_frame,
+        "time_start": table.time_start,
+        "markers": table.names,
+        "events": [dataclasses.asdict(e) for e in table.events],
+        "subject": table.subject,
+        "source": table.source,
+        "format": table.format,
+    }
+    schema = pa.schema([pa.field(f, arr.type) for f, arr in zip(fields, arrays)]).with_metadata(
+        {_META_KEY: json.dumps(meta, sort_keys=True).encode()}
+    )
+    pq.write_table(pa.Table.from_arrays(arrays, schema=schema), path, compression="zstd")
+
+
+def read_markers(path: str | os.PathLike) -> MarkerTable:
+    """Read a table written by ``write_markers`` (or any Parquet with ``<name> X/Y/Z``)."""
+    import pyarrow.parquet as pq
+
+    path = Path(path)
+    if not path.exists():
+        raise InputError(path, "no such file")
+    try:
+        pf = pq.ParquetFile(path)
+        schema = pf.schema_arrow
+        table = pf.read()
+    except Exception as exc:  # pyarrow raises many kinds; all mean "not a readable parquet"
+        raise InputError(path, f"not a readable Parquet file ({type(exc).__name__})") from None
+    meta_raw = (schema.metadata or {}).get(_META_KEY)
+    meta = json.loads(meta_raw) if meta_raw else {}
+    columns = table.column_names
+    names = meta.get("markers")
+    if names is None:
+        names = []
+        for c in columns:
+            if c.endswith(" X") and c[:-2] not in names:
+                names.append(c[:-2])
+    missing = [c for c in _column_names(names) if c not in columns]
+    if missing:
+        raise InputError(path, f"missing column {missing[0]!r}")
+    n = table.num_rows
+    positions = np.empty((n, len(names), 3), dtype=np.float64)
+    for m, name in enumerate(names):
+        for a, axis in enumerate(AXES):
+            positions[:, m, a] = table.column(f"{name} {axis}").to_numpy(zero_copy_only=False)
+    status = None
+    if all(f"{name} status" in columns for name in names):
+        status = np.empty((n, len(names)), dtype=np.uint8)
+        for m, name in enumerate(names):
+            status[:, m] = table.column(f"{name} status").to_numpy(zero_copy_only=False)
+    freq = meta.get("frequency_hz")
+    if freq is None:
+        if "time" not in columns or n < 2:
+            raise InputError(path, "cannot tell the frame rate (no metadata, no time column)")
+        t = table.column("time").to_numpy(zero_copy_only=False)
+        freq = float(round(1.0 / np.median(np.diff(t)), 6))
+    first_frame = int(meta.get("first_frame", table.column("frame")[0].as_py() if "frame" in columns and n else 1))
+    events = [Event(str(e["name"]), int(e["frame"]), float(e["time"])) for e in meta.get("events", [])]
+    return MarkerTable(
+        positions=positions,
+        names=list(names),
+        frequency=float(freq),
+        first_frame=first_frame,
+        time_start=float(meta.get("time_start", 0.0)),
+        events=events,
+        status=status,
+        subject=meta.get("subject"),
+        source=meta.get("source", str(path)),
+        format=meta.get("format", "parquet"),
+    )

@@ -1,0 +1,5 @@
+"""The simulated robot "Elton" (MuJoCo). ``sim.joints`` is pure data usable without MuJoCo."""
+
+from .joints import JOINT_NAMES, JOINTS, JointSpec, joint
+
+__all__ = ["JOINT_NAMES", "JOINTS", "JointSpec", "joint"]
