@@ -62,8 +62,18 @@ def safe_name(name: str, what: str = "name") -> str:
     return cleaned
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+_FILE_MODE = 0o666 & ~_umask()  # what open() would give; mkstemp makes 0600
+
+
 def _temp_path(target: Path) -> Path:
     fd, tmp = tempfile.mkstemp(prefix=TEMP_PREFIX + target.name + ".", dir=target.parent)
+    os.fchmod(fd, _FILE_MODE)
     os.close(fd)
     return Path(tmp)
 
@@ -201,3 +211,25 @@ class OutputSet:
                 raise
         else:
             self.discard()
+
+
+def open_rrd(path: str | os.PathLike, blueprint=None, *, recording_id: str, application_id: str = "dance"):
+    """A Rerun recording stream saving to ``path`` (a temp path from ``OutputSet``).
+
+    Log time and log tick are off: the data's own timelines are what a reader wants,
+    and the file does not change with the wall clock beyond Rerun's own header.
+    Close it with ``close_rrd`` before committing the ``OutputSet``.
+    """
+    import rerun as rr
+
+    rec = rr.RecordingStream(application_id, recording_id=recording_id)
+    rec.set_log_time_enabled(False)
+    rec.set_log_tick_enabled(False)
+    rec.save(str(path), default_blueprint=blueprint)
+    return rec
+
+
+def close_rrd(rec) -> None:
+    """Flush everything to the file and close it."""
+    rec.flush()
+    rec.disconnect()
