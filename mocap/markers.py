@@ -77,9 +77,9 @@ class MarkerTable:
         if len(self.names) != self.positions.shape[1]:
             raise ValueError("one name per marker column is required")
         if self.status is None:
-            self.status = np.where(
-                np.isfinite(self.positions).all(axis=2), Status.RAW, Status.MISSING
-            ).astype(np.uint8)
+            p = self.positions
+            finite = np.isfinite(p[..., 0]) & np.isfinite(p[..., 1]) & np.isfinite(p[..., 2])
+            self.status = finite.astype(np.uint8) * np.uint8(Status.RAW)
         else:
             self.status = np.asarray(self.status, dtype=np.uint8)
             if self.status.shape != self.positions.shape[:2]:
@@ -119,7 +119,8 @@ class MarkerTable:
 
     def missing(self) -> np.ndarray:
         """(n_frames, n_markers) bool: sample not finite."""
-        return ~np.isfinite(self.positions).all(axis=2)
+        p = self.positions
+        return ~(np.isfinite(p[..., 0]) & np.isfinite(p[..., 1]) & np.isfinite(p[..., 2]))
 
     def replace(self, **changes) -> "MarkerTable":
         """A new table with some fields changed (arrays are not copied unless given)."""
