@@ -1,0 +1,374 @@
+"""Drawing Elton in Rerun, and the joint-sweep recording behind ``dance robot``.
+
+``RobotDrawing`` logs the robot's shapes once (static, in body frames) and then only body
+poses per step, computed by forward kinematics of the full 20-joint model (one MjData,
+``mj_kinematics``, no simulation) and sent in bulk with ``send_columns``, so drawing a
+whole episode is one call per body. Several drawings (the simulated imitator, a
+translucent demonstrator at the target angles) live side by side under their own entity.
+
+Entity layout for ``RobotDrawing("robot")``::
+
+    robot                       static Transform3D = offset
+    robot/<body>                Transform3D per step (world pose of the body)
+    robot/<body>/capsules|boxes|ellipsoids   the body's shapes (static)
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from mocap.files import InputError, OutputSet
+
+from .joints import JOINT_NAMES, joint
+from .robot import MOVING_BODIES, Robot, RobotConfig, build_mjcf
+
+__all__ = ["RobotDrawing", "as_rgba8", "record_joint_sweeps", "sweep_commands", "DEMONSTRATOR_RGBA"]
+
+#: Default colours: a warm grey robot, a translucent blue demonstrator.
+ROBOT_RGBA = (190, 184, 172, 255)
+DEMONSTRATOR_RGBA = (80, 150, 255, 90)
+
+_KINDS = {
+    mujoco.mjtGeom.mjGEOM_CAPSULE: "capsules",
+    mujoco.mjtGeom.mjGEOM_BOX: "boxes",
+    mujoco.mjtGeom.mjGEOM_ELLIPSOID: "ellipsoids",
+    mujoco.mjtGeom.mjGEOM_SPHERE: "ellipsoids",
+}
+_ARCHETYPES = {"capsules": rr.Capsules3D, "boxes": rr.Boxes3D, "ellipsoids": rr.Ellipsoids3D}
+
+
+def as_rgba8(color: Any) -> np.ndarray:
+    """Colour(s) as uint8 RGBA: integers are 0–255, floats 0–1; RGB gets alpha 255."""
+    c = np.asarray(color)
+    if c.shape[-1] not in (3, 4):
+        raise ValueError(f"a colour needs 3 or 4 channels, got shape {c.shape}")
+    if np.issubdtype(c.dtype, np.floating):
+        c = np.round(np.clip(c, 0.0, 1.0) * 255.0)
+    c = np.clip(c, 0, 255).astype(np.uint8)
+    if c.shape[-1] == 3:
+        c = np.concatenate([c, np.full(c.shape[:-1] + (1,), 255, np.uint8)], axis=-1)
+    return c
+
+
+def _xyzw(wxyz: np.ndarray) -> np.ndarray:
+    return wxyz[..., [1, 2, 3, 0]]
+
+
+class RobotDrawing:
+    """One drawn copy of Elton under ``entity``, offset from the world origin.
+
+    ``fixed`` gives the angles of joints not passed to ``log_poses`` (default 0), as for
+    ``Robot``. ``color_rgba``: uint8 0–255 or float 0–1; alpha < 255 draws it translucent.
+    """
+
+    def __init__(
+        self,
+        entity: str,
+        color_rgba: Sequence[float] = ROBOT_RGBA,
+        offset: Sequence[float] = (0.0, 0.0, 0.0),
+        fixed: Mapping[str, float] | None = None,
+        config: RobotConfig = RobotConfig(),
+    ):
+        self.entity = entity.rstrip("/")
+        self.color = as_rgba8(color_rgba)
+        self.offset = np.asarray(offset, dtype=np.float64).reshape(3)
+        self.model = mujoco.MjModel.from_xml_string(build_mjcf(JOINT_NAMES, config=config))
+        self.data = mujoco.MjData(self.model)
+        self._qadr = {n: int(self.model.joint(n).qposadr[0]) for n in JOINT_NAMES}
+        self._rest = np.zeros(self.model.nq)
+        for name, value in (fixed or {}).items():
+            if name not in self._qadr:
+                raise InputError(None, f"unknown robot joint {name!r} in fixed angles")
+            self._rest[self._qadr[name]] = float(value)
+        self.bodies: tuple[str, ...] = MOVING_BODIES
+        self._body_ids = np.array([self.model.body(b).id for b in self.bodies])
+        self._shapes = self._collect_shapes()
+
+    # -- geometry ------------------------------------------------------------------
+
+    def _collect_shapes(self) -> dict[str, dict[str, dict[str, list]]]:
+        """body -> kind -> rerun fields, from the compiled model's geoms (body frames)."""
+        m = self.model
+        shapes: dict[str, dict[str, dict[str, list]]] = {}
+        for g in range(m.ngeom):
+            kind = _KINDS.get(int(m.geom_type[g]))
+            if kind is None:
+                continue
+            body = m.body(int(m.geom_bodyid[g])).name
+            pos, quat, size = m.geom_pos[g].copy(), m.geom_quat[g].copy(), m.geom_size[g].copy()
+            fields = shapes.setdefault(body, {}).setdefault(kind, {})
+            if kind == "capsules":  # MuJoCo: centred on pos along local z; Rerun: from origin to +length z
+                axis = np.zeros(3)
+                mujoco.mju_rotVecQuat(axis, np.array([0.0, 0.0, 1.0]), quat)
+                fields.setdefault("translations", []).append(pos - axis * size[1])
+                fields.setdefault("lengths", []).append(2 * size[1])
+                fields.setdefault("radii", []).append(size[0])
+            else:
+                half = np.full(3, size[0]) if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE else size
+                fields.setdefault("centers", []).append(pos)
+                fields.setdefault("half_sizes", []).append(half)
+            fields.setdefault("quaternions", []).append(_xyzw(quat))
+        return shapes
+
+    @property
+    def shape_entities(self) -> list[str]:
+        """Every entity that holds shapes (the ones ``log_colors`` recolours)."""
+        return [f"{self.entity}/{b}/{k}" for b, kinds in self._shapes.items() for k in kinds]
+
+    def log_geometry(self, rec: rr.RecordingStream, *, static_colors: bool = True) -> None:
+        """Log the shapes (static) and the poses of the bodies welded to the world.
+
+        Static data shadows timeline data in Rerun: pass ``static_colors=False`` when the
+        colours will come from ``log_colors``.
+        """
+        rec.log(self.entity, rr.Transform3D(translation=self.offset), static=True)
+        self.data.qpos[:] = self._rest
+        mujoco.mj_kinematics(self.model, self.data)
+        for body, kinds in self._shapes.items():
+            if body not in self.bodies:
+                b = self.model.body(body).id
+                rec.log(f"{self.entity}/{body}", rr.Transform3D(
+                    translation=self.data.xpos[b], quaternion=_xyzw(self.data.xquat[b])), static=True)
+            for kind, fields in kinds.items():
+                n = len(fields["quaternions"])
+                extra = {"colors": np.repeat(self.color[None], n, axis=0)} if static_colors else {}
+                rec.log(
+                    f"{self.entity}/{body}/{kind}",
+                    _ARCHETYPES[kind](**{k: np.asarray(v) for k, v in fields.items()},
+                                      fill_mode=rr.components.FillMode.Solid, **extra),
+                    static=True,
+                )
+
+    # -- kinematics ----------------------------------------------------------------
+
+    def _qpos(self, angles: np.ndarray, joints: Sequence[str]) -> np.ndarray:
+        a = np.asarray(angles, dtype=np.float64)
+        if a.ndim == 1:
+            a = a[None]
+        if a.ndim != 2 or a.shape[1] != len(joints):
+            raise ValueError(f"angles must be (steps, {len(joints)}) for joints {tuple(joints)}, got {a.shape}")
+        try:
+            cols = [self._qadr[n] for n in joints]
+        except KeyError as exc:
+            raise InputError(None, f"unknown robot joint {exc.args[0]!r}") from None
+        q = np.repeat(self._rest[None], len(a), axis=0)
+        q[:, cols] = a
+        return q
+
+    def poses(self, angles: np.ndarray, joints: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+        """World positions (T, B, 3) and quaternions xyzw (T, B, 4) of ``self.bodies``.
+
+        Positions are in the drawing's frame (without ``offset``).
+        """
+        q = self._qpos(angles, joints)
+        pos = np.empty((len(q), len(self.bodies), 3))
+        quat = np.empty((len(q), len(self.bodies), 4))
+        m, d, ids = self.model, self.data, self._body_ids
+        for t in range(len(q)):
+            d.qpos[:] = q[t]
+            mujoco.mj_kinematics(m, d)
+            pos[t] = d.xpos[ids]
+            quat[t] = d.xquat[ids]
+        return pos, _xyzw(quat)
+
+    def log_poses(
+        self,
+        rec: rr.RecordingStream,
+        timeline: str,
+        steps: np.ndarray,
+        angles: np.ndarray,
+        joints: Sequence[str],
+    ) -> None:
+        """Pose the robot at ``angles`` (T, len(joints), radians) on ``timeline`` = ``steps``."""
+        steps = np.asarray(steps, dtype=np.int64).reshape(-1)
+        pos, quat = self.poses(angles, joints)
+        if len(steps) != len(pos):
+            raise ValueError(f"{len(steps)} steps for {len(pos)} poses")
+        index = [rr.TimeColumn(timeline, sequence=steps)]
+        for i, body in enumerate(self.bodies):
+            rec.send_columns(
+                f"{self.entity}/{body}",
+                indexes=index,
+                columns=rr.Transform3D.columns(translation=pos[:, i], quaternion=quat[:, i]),
+            )
+
+    def log_colors(self, rec: rr.RecordingStream, timeline: str, steps: np.ndarray, rgba_per_step: np.ndarray) -> None:
+        """Recolour the whole robot per step (T, 4); needs ``log_geometry(static_colors=False)``."""
+        steps = np.asarray(steps, dtype=np.int64).reshape(-1)
+        colors = as_rgba8(rgba_per_step).reshape(-1, 4)
+        if len(colors) != len(steps):
+            raise ValueError(f"{len(colors)} colours for {len(steps)} steps")
+        index = [rr.TimeColumn(timeline, sequence=steps)]
+        for body, kinds in self._shapes.items():
+            for kind in kinds:
+                rec.send_columns(
+                    f"{self.entity}/{body}/{kind}", indexes=index,
+                    columns=_ARCHETYPES[kind].columns(colors=colors),
+                )
+
+
+# ----------------------------------------------------------------------- joint sweeps
+
+
+def sweep_commands(name: str, speed: float, dt: float, hold: int = 4, rest: int = 6) -> np.ndarray:
+    """Velocity commands that drive joint ``name`` from 0 to its upper limit, down to its
+    lower limit and back to 0 at ``speed`` rad/s, pushing ``hold`` extra steps into each
+    limit, then ``rest`` steps of zero command (where gravity sags the limb)."""
+    lo, hi = joint(name).range
+    step = speed * dt
+    n_up = math.ceil(hi / step)
+    n_down = math.ceil((hi - lo) / step)
+    n_back = max(0, round(-lo / step))
+    return np.concatenate([
+        np.full(n_up + hold, speed), np.full(n_down + hold, -speed),
+        np.full(n_back, speed), np.zeros(rest),
+    ])
+
+
+def _sweep_blueprint() -> rrb.Blueprint:
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(
+                name="Elton", origin="/", contents=["/robot/**", "/commanded/**", "/world/**", "/joint_axis"],
+                eye_controls=rrb.EyeControls3D(position=(3.2, -2.2, 1.9), look_target=(0.0, 0.0, 1.0), eye_up=(0, 0, 1)),
+            ),
+            rrb.Vertical(
+                rrb.TextDocumentView(name="joint", origin="/sweep/joint"),
+                rrb.TimeSeriesView(name="swept joint (deg)", origin="/sweep/series"),
+                rrb.TimeSeriesView(name="all joints (deg)", origin="/angles"),
+                row_shares=[2, 3, 3],
+            ),
+            column_shares=[3, 2],
+        ),
+        rrb.TimePanel(state="collapsed", timeline="step", fps=20.0, play_state="playing", loop_mode="all"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.BlueprintPanel(state="collapsed"),
+    )
+
+
+def record_joint_sweeps(
+    out: str | Path,
+    speed: float = 2.0,
+    config: RobotConfig = RobotConfig(),
+    joints: Sequence[str] = JOINT_NAMES,
+) -> dict[str, Any]:
+    """Write an .rrd that sweeps each joint through its range in turn, under simulation.
+
+    Each joint is the only active one (others welded at 0) and is driven by
+    ``sweep_commands``; the opaque robot is the simulated one, the translucent blue one
+    the commanded posture (the integrated command, clipped to the range), so lag, gravity
+    sag and the limits show as the gap between them. Returns a summary.
+    """
+    out = Path(out)
+    if not math.isfinite(speed) or not (0.1 <= speed <= 10.0):
+        raise InputError(None, f"--speed must be between 0.1 and 10 rad/s, got {speed}")
+    if out.is_dir():
+        raise InputError(out, "is a folder; give a file name ending in .rrd")
+    if out.suffix != ".rrd":
+        raise InputError(out, "the recording must be an .rrd file")
+
+    all_angles, commanded, sweep_of, starts = [], [], [], []
+    reached: dict[str, tuple[float, float]] = {}
+    for k, name in enumerate(joints):
+        robot = Robot([name], config=config)
+        robot.reset()
+        u = sweep_commands(name, speed, config.control_dt)
+        sim = np.empty(len(u))
+        for t, v in enumerate(u):
+            sim[t] = robot.step(np.array([v]))[0]
+        ghost = np.empty(len(u))
+        p = 0.0
+        for t, v in enumerate(u):
+            p = min(max(p + v * config.control_dt, robot.lower[0]), robot.upper[0])
+            ghost[t] = p
+        starts.append(sum(len(a) for a in all_angles))
+        all_angles.append(sim)
+        commanded.append(ghost)
+        sweep_of.extend([k] * len(u))
+        reached[name] = (float(sim.min()), float(sim.max()))
+    steps = np.arange(sum(len(a) for a in all_angles), dtype=np.int64)
+    sweep_of = np.asarray(sweep_of)
+    names = list(joints)
+    full = np.zeros((len(steps), len(names)))
+    full_cmd = np.zeros((len(steps), len(names)))
+    for k, (sim, ghost) in enumerate(zip(all_angles, commanded)):
+        rows = slice(starts[k], starts[k] + len(sim))
+        full[rows, k] = sim
+        full_cmd[rows, k] = ghost
+
+    with OutputSet(out.parent) as output:  # the .rrd appears only once complete
+        tmp = output.path(out.name)
+        rec = rr.RecordingStream("dance_robot")
+        rec.save(tmp, default_blueprint=_sweep_blueprint())
+        robot_draw = RobotDrawing("robot", ROBOT_RGBA, config=config)
+        ghost_draw = RobotDrawing("commanded", DEMONSTRATOR_RGBA, config=config)
+        robot_draw.log_geometry(rec)
+        ghost_draw.log_geometry(rec)
+        robot_draw.log_poses(rec, "step", steps, full, names)
+        ghost_draw.log_poses(rec, "step", steps, full_cmd, names)
+        _log_world(rec)
+        _log_axis(rec, robot_draw, steps, full, names, sweep_of)
+        index = [rr.TimeColumn("step", sequence=steps)]
+        for k, name in enumerate(names):
+            rec.send_columns(f"angles/{name}", indexes=index, columns=rr.Scalars.columns(scalars=np.degrees(full[:, k])))
+        lo = np.degrees([joint(names[k]).range[0] for k in sweep_of])
+        hi = np.degrees([joint(names[k]).range[1] for k in sweep_of])
+        series = {
+            "simulated": (np.degrees(full[steps, sweep_of]), (230, 120, 40)),
+            "commanded": (np.degrees(full_cmd[steps, sweep_of]), DEMONSTRATOR_RGBA[:3]),
+            "lower limit": (lo, (120, 120, 120)),
+            "upper limit": (hi, (120, 120, 120)),
+        }
+        for label, (values, color) in series.items():
+            path = f"sweep/series/{label.replace(' ', '_')}"
+            rec.log(path, rr.SeriesLines(names=label, colors=[color]), static=True)
+            rec.send_columns(path, indexes=index, columns=rr.Scalars.columns(scalars=values))
+        for k, name in enumerate(names):
+            spec = joint(name)
+            lo_d, hi_d = (math.degrees(v) for v in spec.range)
+            text = (f"## {name}\n\n**positive = {spec.meaning}**\n\nbody `{spec.body}`, axis {spec.axis} (parent frame, "
+                    f"zero pose), range [{lo_d:.0f}°, {hi_d:.0f}°]; swept at {speed:g} rad/s.\n\n"
+                    f"Opaque: simulated. Blue, translucent: commanded. Arrow: the hinge axis "
+                    f"(right-hand rule: thumb along the arrow, fingers curl the positive way).")
+            rec.set_time("step", sequence=starts[k])
+            rec.log("sweep/joint", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN))
+            rec.log("sweep/log", rr.TextLog(f"{name}: {spec.meaning}, range [{lo_d:.0f}°, {hi_d:.0f}°]"))
+        rec.flush()
+        rec.disconnect()
+    return {"path": str(out), "joints": names, "steps": int(len(steps)), "speed": speed, "reached": reached}
+
+
+def _log_world(rec: rr.RecordingStream) -> None:
+    """Lab axes (x forward red, y left green, z up blue) beside the robot, and a floor."""
+    rec.log("world/axes", rr.Arrows3D(origins=np.tile([0.8, -0.8, 0.0], (3, 1)), vectors=np.eye(3) * 0.4, colors=[(220, 50, 50), (50, 180, 50), (60, 90, 230)],
+                                      labels=["x forward", "y left", "z up"]), static=True)
+    rec.log("world/floor", rr.Boxes3D(half_sizes=[(1.2, 1.2, 0.005)], centers=[(0, 0, -0.005)],
+                                      colors=[(210, 210, 205, 255)], fill_mode=rr.components.FillMode.Solid), static=True)
+
+
+def _log_axis(rec: rr.RecordingStream, drawing: RobotDrawing, steps: np.ndarray, angles: np.ndarray,
+              names: list[str], sweep_of: np.ndarray) -> None:
+    """The swept hinge's axis as an arrow at its anchor, per step (world frame)."""
+    m, d = drawing.model, drawing.data
+    jid = np.array([m.joint(n).id for n in names])
+    q = drawing._qpos(angles, names)
+    origins = np.empty((len(steps), 3))
+    vectors = np.empty((len(steps), 3))
+    for t in range(len(steps)):
+        d.qpos[:] = q[t]
+        mujoco.mj_kinematics(m, d)
+        j = jid[sweep_of[t]]
+        origins[t] = d.xanchor[j] + drawing.offset
+        vectors[t] = d.xaxis[j] * 0.25
+    rec.send_columns(
+        "joint_axis", indexes=[rr.TimeColumn("step", sequence=steps)],
+        columns=rr.Arrows3D.columns(origins=origins, vectors=vectors, colors=np.tile([[250, 200, 0, 255]], (len(steps), 1))),
+    )
