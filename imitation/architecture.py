@@ -1,0 +1,471 @@
+"""The multiple paired models architecture (thesis ch. 4–5, figure 4.1; SPEC §5).
+
+Each of n modules holds three Elman networks (``imitation.networks``):
+
+* inverse model   [x_t, x'_t] → u_t^i            (output y ∈ [0,1] mapped to u = M(2y − 1))
+* forward model   [x_t, c_t^i] → x̂_{t+1}^i       (c = the command scaled into [0,1], below)
+* resp. predictor  y_t (one-hot context) → p_t^i ∈ [0,1]
+
+States x are joint angles scaled to [0, 1] by each joint's range; commands u are joint
+velocities in rad/s; θ are angles in radians. The forward model's command input is the
+command mapped back into the sigmoid range, c = (u/M + 1)/2, i.e. exactly the paired
+inverse model's output y^i in the *paired* coupling (u = u^i, the default), and the
+total command u_t scaled the same way in MOSAIC's *efference* coupling (u_t may exceed
+±M by the feedback, so c may leave [0, 1] slightly; it is not clipped).
+
+One control step t (x_t measured, x'_t the target for t + 1, y_t the context), exactly
+as ``run_epoch`` below executes it:
+
+1. (5.2) l_t^i = exp(−|x_t − x̂_t^i|² / 2σ²) / √(2πσ²), from the prediction made at t − 1;
+   at t = 0 there is none and λ comes from the priors alone;
+2. (5.3) λ_t^i = p_t^i l_t^i / Σ_j p_t^j l_t^j, computed in the log domain with the maximum
+   subtracted, so λ stays finite when every likelihood underflows;
+3. (5.5) u_t = u_fb,t + Σ_i λ_t^i u_t^i goes to the robot for one control step (u_fb,0 = 0);
+4. (5.4) once x_{t+1} is measured, u_fb,t+1 = K(θ'_t − θ_{t+1}) (rad → rad/s, K in 1/s):
+   the error of the command u_t, which joins the next command;
+5. (5.6) learning, online after every step: Δw = δ · f'(net) · λ̃ · error, with truncated
+   BPTT (``networks.elman_backward``). Errors, all in the network's output units:
+   forward x_{t+1} − x̂_{t+1}^i; inverse u_fb,t+1 / (2M) (the change of the sigmoid output
+   y that would have added u_fb,t+1 to u^i, since u = M(2y − 1)); responsibility
+   predictor λ̃^i − p^i (not gated by λ again). λ̃ is the *learning* responsibility of the
+   thesis §6.4.4: the winner's λ_t multiplied by P and the vector renormalised; it never
+   changes the command.
+
+Everything learnt at step t is gated by the responsibilities λ_t that mixed the command
+u_t whose consequences the errors measure.
+
+Speed. One epoch is one call of the numba-compiled ``run_epoch``, which also steps the
+physics: it calls MuJoCo's C ``mj_step`` through its address (``Plant``), 13 times per
+control step, on the same ``MjModel``/``MjData`` the Python bindings use — bit-identical
+to ``sim.robot.Robot.step`` (tested), without a Python round trip per step. All numbers
+live in preallocated float64 arrays (``EpochLog``); the kernels have one signature.
+
+Variants (``variant = "thesis"`` is the 2006 scheme) hook in at two places: how the
+priors and likelihoods become λ (``responsibilities``) and how λ becomes the learning
+signals (``learning_responsibilities`` and the RP target in ``_learn``). Batch learning
+would sum ``g`` over an epoch instead of applying it after every step (``_learn``).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import os
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import mujoco
+import numba
+import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
+
+from .networks import NetShape, elman_backward, elman_forward, n_params
+
+__all__ = [
+    "COUPLINGS",
+    "VARIANTS",
+    "ArchitectureSpec",
+    "Plant",
+    "EpochLog",
+    "responsibilities",
+    "learning_responsibilities",
+    "run_epoch",
+    "Imitator",
+]
+
+COUPLINGS = ("paired", "efference")
+VARIANTS = ("thesis",)
+
+# network kinds within a module; network k of module i is row 3·i + kind of the net table
+FWD, INV, RP = 0, 1, 2
+KINDS = ("forward", "inverse", "rp")
+
+# integer parameters of the kernel (ip[...])
+IP_MODULES, IP_JOINTS, IP_DEPTH, IP_COUPLING = 0, 1, 2, 3
+# float parameters of the kernel (fp[...])
+FP_K, FP_M, FP_SIGMA, FP_P, FP_RATE_FWD, FP_RATE_INV, FP_RATE_RP = 0, 1, 2, 3, 4, 5, 6
+
+#: smallest prior used in log(p): keeps λ defined when a predictor outputs exactly 0
+_TINY = 1e-300
+
+
+@dataclass(frozen=True)
+class ArchitectureSpec:
+    """The numbers that define one architecture (built from the validated config)."""
+
+    n_modules: int
+    n_joints: int
+    n_contexts: int
+    forward: NetShape
+    inverse: NetShape
+    rp: NetShape
+    coupling: str = "paired"
+    variant: str = "thesis"
+    feedback_gain: float = 2.0  # K, 1/s
+    output_gain: float = 2.0  # M, rad/s
+    sigma: float = 0.2
+    error_proportion: float = 5.0  # P
+    rate_forward: float = 0.01  # δ of each network kind
+    rate_inverse: float = 0.01
+    rate_rp: float = 0.01
+    bptt_depth: int = 1
+    init_std: float = 0.2
+
+    def shape(self, kind: int) -> NetShape:
+        return (self.forward, self.inverse, self.rp)[kind]
+
+    def net_table(self) -> np.ndarray:
+        """int64 (3n, 4): offset in ``w``, n_in, n_hidden, n_out of every network."""
+        rows = []
+        off = 0
+        for _ in range(self.n_modules):
+            for kind in (FWD, INV, RP):
+                s = self.shape(kind)
+                rows.append((off, s.n_in, s.n_hidden, s.n_out))
+                off += n_params(s)
+        return np.array(rows, dtype=np.int64)
+
+    @property
+    def n_params(self) -> int:
+        return self.n_modules * sum(n_params(self.shape(k)) for k in (FWD, INV, RP))
+
+    def init_weights(self, seed: int) -> np.ndarray:
+        """All weights and biases from N(0, init_std), module by module (fwd, inv, RP)."""
+        rng = np.random.default_rng(seed)
+        return rng.normal(0.0, self.init_std, size=self.n_params)
+
+    def iparams(self) -> np.ndarray:
+        ip = np.zeros(4, dtype=np.int64)
+        ip[IP_MODULES] = self.n_modules
+        ip[IP_JOINTS] = self.n_joints
+        ip[IP_DEPTH] = self.bptt_depth
+        ip[IP_COUPLING] = COUPLINGS.index(self.coupling)
+        return ip
+
+    def fparams(self) -> np.ndarray:
+        fp = np.zeros(7, dtype=np.float64)
+        fp[FP_K] = self.feedback_gain
+        fp[FP_M] = self.output_gain
+        fp[FP_SIGMA] = self.sigma
+        fp[FP_P] = self.error_proportion
+        fp[FP_RATE_FWD] = self.rate_forward
+        fp[FP_RATE_INV] = self.rate_inverse
+        fp[FP_RATE_RP] = self.rate_rp
+        return fp
+
+
+# ------------------------------------------------------------------------------ plant
+
+
+@intrinsic
+def _call_mj_step(typingctx, fn, model, data):
+    """Call ``void mj_step(const mjModel*, mjData*)`` at address ``fn`` (all intp).
+
+    The address is a run-time argument (not baked into the machine code), so functions
+    using it can be cached by numba.
+    """
+    sig = types.void(types.intp, types.intp, types.intp)
+
+    def codegen(context, builder, signature, args):
+        p8 = ir.IntType(8).as_pointer()
+        fnty = ir.FunctionType(ir.VoidType(), [p8, p8])
+        f = builder.inttoptr(args[0], fnty.as_pointer())
+        builder.call(f, [builder.inttoptr(args[1], p8), builder.inttoptr(args[2], p8)])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+def _mj_step_address() -> int:
+    lib_dir = os.path.dirname(mujoco.__file__)
+    names = [n for n in os.listdir(lib_dir) if n.startswith("libmujoco.so")]
+    lib = ctypes.CDLL(os.path.join(lib_dir, sorted(names)[0]))  # the copy the bindings load
+    return ctypes.cast(lib.mj_step, ctypes.c_void_p).value
+
+
+class Plant(NamedTuple):
+    """What ``run_epoch`` needs to step a ``sim.robot.Robot`` from compiled code.
+
+    ``ctrl`` and ``qpos`` are the bindings' own views of ``data.ctrl``/``data.qpos``; the
+    robot must outlive the plant. Build with ``Plant.of(robot)``.
+    """
+
+    mj_step: int
+    model: int
+    data: int
+    ctrl: np.ndarray
+    qpos: np.ndarray
+    qpos_index: np.ndarray
+    lower: np.ndarray
+    span: np.ndarray
+    substeps: int
+
+    @classmethod
+    def of(cls, robot) -> "Plant":
+        return cls(
+            _mj_step_address(),
+            robot.model._address,
+            robot.data._address,
+            robot.data.ctrl,
+            robot.data.qpos,
+            np.asarray(robot.qpos_index, dtype=np.int64),
+            np.asarray(robot.lower, dtype=np.float64),
+            np.asarray(robot.upper - robot.lower, dtype=np.float64),
+            int(robot.substeps),
+        )
+
+
+@numba.njit(cache=True)
+def _plant_step(plant, u, theta, x):
+    """One control step: command u (rad/s), ``substeps`` × mj_step; angles θ and scaled x after."""
+    for j in range(u.shape[0]):
+        plant.ctrl[j] = u[j]
+    for _ in range(plant.substeps):
+        _call_mj_step(plant.mj_step, plant.model, plant.data)
+    for j in range(u.shape[0]):
+        theta[j] = plant.qpos[plant.qpos_index[j]]
+        x[j] = (theta[j] - plant.lower[j]) / plant.span[j]
+
+
+# -------------------------------------------------------------------------------- log
+
+
+class EpochLog(NamedTuple):
+    """Everything one epoch computed, per control step (T steps, n modules, J joints).
+
+    theta, x (T+1, J): angles (rad) and scaled states x_0 … x_T; u_fb (T+1, J): u_fb,0 …
+    u_fb,T; u (T, J) the command sent; u_mod (T, n, J) the inverse commands u_t^i; p, lam,
+    lam_learn (T, n) priors, responsibilities λ_t and learning responsibilities λ̃_t;
+    xhat (T, n, J) predictions of x_{t+1}; pred_sq (T, n) |x_{t+1} − x̂_{t+1}^i|²;
+    hidden (3n, T+1, H) hidden activations per network (hidden[k, 0] = the cleared
+    memory, hidden[k, t+1] = step t); inputs (3n, T, I), outputs (3n, T, O) per network.
+    """
+
+    theta: np.ndarray
+    x: np.ndarray
+    u_fb: np.ndarray
+    u: np.ndarray
+    u_mod: np.ndarray
+    p: np.ndarray
+    lam: np.ndarray
+    lam_learn: np.ndarray
+    xhat: np.ndarray
+    pred_sq: np.ndarray
+    hidden: np.ndarray
+    inputs: np.ndarray
+    outputs: np.ndarray
+
+    @classmethod
+    def empty(cls, spec: ArchitectureSpec, steps: int) -> "EpochLog":
+        n, j, nets = spec.n_modules, spec.n_joints, 3 * spec.n_modules
+        shapes = (spec.forward, spec.inverse, spec.rp)
+        h = max(s.n_hidden for s in shapes)
+        i = max(s.n_in for s in shapes)
+        o = max(s.n_out for s in shapes)
+        z = np.zeros
+        return cls(
+            z((steps + 1, j)), z((steps + 1, j)), z((steps + 1, j)), z((steps, j)), z((steps, n, j)),
+            z((steps, n)), z((steps, n)), z((steps, n)), z((steps, n, j)), z((steps, n)),
+            z((nets, steps + 1, h)), z((nets, steps, i)), z((nets, steps, o)),
+        )
+
+
+# ------------------------------------------------------------------ the step equations
+
+
+@numba.njit(cache=True)
+def responsibilities(p, pred_sq, have_prediction, sigma, lam):
+    """(5.2)+(5.3): λ^i = p^i l^i / Σ_j p^j l^j with l^i = exp(−|x − x̂^i|²/2σ²)/√(2πσ²).
+
+    ``pred_sq[i]`` = |x_t − x̂_t^i|² of the prediction made at t − 1. Without a prediction
+    (t = 0) λ = p / Σ p. Log domain with the maximum subtracted (the common factor
+    1/√(2πσ²) cancels), so λ is finite and sums to 1 even when every l underflows.
+    """
+    n = p.shape[0]
+    top = -np.inf
+    for i in range(n):
+        a = math.log(max(p[i], _TINY))
+        if have_prediction:
+            a -= pred_sq[i] / (2.0 * sigma * sigma)
+        lam[i] = a
+        if a > top:
+            top = a
+    total = 0.0
+    for i in range(n):
+        lam[i] = math.exp(lam[i] - top)
+        total += lam[i]
+    for i in range(n):
+        lam[i] /= total
+
+
+@numba.njit(cache=True)
+def learning_responsibilities(lam, proportion, out):
+    """Thesis §6.4.4 error proportion: the winning λ × P, then renormalised (learning only)."""
+    n = lam.shape[0]
+    win = 0
+    for i in range(1, n):
+        if lam[i] > lam[win]:
+            win = i
+    total = 0.0
+    for i in range(n):
+        out[i] = lam[i] * proportion if i == win else lam[i]
+        total += out[i]
+    for i in range(n):
+        out[i] /= total
+
+
+@numba.njit(cache=True)
+def _activate(w, nets, k, t, log, h_out, y_out):
+    """Run network k at step t on ``log.inputs[k, t]`` with context ``log.hidden[k, t]``."""
+    off, n_in, n_hid, n_out = nets[k, 0], nets[k, 1], nets[k, 2], nets[k, 3]
+    elman_forward(w, off, n_in, n_hid, n_out, log.inputs[k, t], log.hidden[k, t], h_out, y_out)
+    for j in range(n_hid):
+        log.hidden[k, t + 1, j] = h_out[j]
+    for o in range(n_out):
+        log.outputs[k, t, o] = y_out[o]
+
+
+@numba.njit(cache=True)
+def _backprop(w, g, nets, k, t, depth, log, err, scale, d_h, d_prev):
+    off, n_in, n_hid, n_out = nets[k, 0], nets[k, 1], nets[k, 2], nets[k, 3]
+    elman_backward(w, g, off, n_in, n_hid, n_out, log.inputs[k], log.hidden[k], t, depth,
+                   log.outputs[k, t], err, scale, d_h, d_prev)
+
+
+@numba.njit(cache=True)
+def _learn(w, g, nets, ip, fp, t, log, err, d_h, d_prev):
+    """(5.6) online learning of every network from step t's errors (x_{t+1} is known)."""
+    n, nj, depth = ip[IP_MODULES], ip[IP_JOINTS], ip[IP_DEPTH]
+    M = fp[FP_M]
+    lam_l = log.lam_learn[t]
+    for i in range(n):
+        # forward model: error x_{t+1} − x̂_{t+1}^i, gated by λ̃^i
+        for j in range(nj):
+            err[j] = log.x[t + 1, j] - log.xhat[t, i, j]
+        _backprop(w, g, nets, 3 * i + FWD, t, depth, log, err, fp[FP_RATE_FWD] * lam_l[i], d_h, d_prev)
+        # inverse model: error u_fb,t+1 in sigmoid-output units (u = M(2y − 1) ⇒ Δy = Δu/2M)
+        for j in range(nj):
+            err[j] = log.u_fb[t + 1, j] / (2.0 * M)
+        _backprop(w, g, nets, 3 * i + INV, t, depth, log, err, fp[FP_RATE_INV] * lam_l[i], d_h, d_prev)
+        # responsibility predictor: error λ̃^i − p^i, not multiplied by λ again
+        err[0] = lam_l[i] - log.p[t, i]
+        _backprop(w, g, nets, 3 * i + RP, t, depth, log, err, fp[FP_RATE_RP], d_h, d_prev)
+    # online: apply now (batch learning would keep summing g over the epoch)
+    for q in range(w.shape[0]):
+        w[q] += g[q]
+        g[q] = 0.0
+
+
+@numba.njit(cache=True)
+def run_epoch(w, g, nets, ip, fp, targets, targets_rad, context, plant, log, learn, feedforward):
+    """One epoch from the robot's current (reset) state; fills ``log``; learns if ``learn``.
+
+    ``targets`` (T, J) scaled x'_t and ``targets_rad`` the same in radians (θ'_t, the
+    target for t + 1); ``context`` (T, C) one-hot y_t. ``feedforward = 0`` switches the
+    modules off (u = u_fb: the feedback controller alone, the baseline). The networks'
+    memories start cleared (zeros).
+    """
+    n, nj = ip[IP_MODULES], ip[IP_JOINTS]
+    coupling = ip[IP_COUPLING]
+    K, M, sigma = fp[FP_K], fp[FP_M], fp[FP_SIGMA]
+    steps = targets.shape[0]
+    size = max(nets[:, 1].max(), nets[:, 2].max(), nets[:, 3].max())
+    h_tmp = np.empty(size)
+    y_tmp = np.empty(size)
+    err = np.empty(size)
+    d_h = np.empty(size)
+    d_prev = np.empty(size)
+    log.hidden[:, 0, :] = 0.0  # memories cleared
+    for j in range(nj):
+        log.theta[0, j] = plant.qpos[plant.qpos_index[j]]
+        log.x[0, j] = (log.theta[0, j] - plant.lower[j]) / plant.span[j]
+        log.u_fb[0, j] = 0.0  # u_fb,0 = 0
+    for t in range(steps):
+        x_t = log.x[t]
+        # responsibility predictors: p_t^i = RP_i(y_t)
+        for i in range(n):
+            k = 3 * i + RP
+            log.inputs[k, t, : context.shape[1]] = context[t]
+            _activate(w, nets, k, t, log, h_tmp, y_tmp)
+            log.p[t, i] = y_tmp[0]
+        # inverse models: u_t^i = M(2·INV_i([x_t, x'_t]) − 1)
+        for i in range(n):
+            k = 3 * i + INV
+            log.inputs[k, t, :nj] = x_t
+            log.inputs[k, t, nj : 2 * nj] = targets[t]
+            _activate(w, nets, k, t, log, h_tmp, y_tmp)
+            for j in range(nj):
+                log.u_mod[t, i, j] = M * (2.0 * y_tmp[j] - 1.0)
+        # (5.2) likelihoods of the predictions made at t − 1, (5.3) λ_t
+        responsibilities(log.p[t], log.pred_sq[max(t - 1, 0)], t > 0, sigma, log.lam[t])
+        # (5.5) u_t = u_fb,t + Σ_i λ_t^i u_t^i
+        for j in range(nj):
+            u = log.u_fb[t, j]
+            if feedforward:
+                for i in range(n):
+                    u += log.lam[t, i] * log.u_mod[t, i, j]
+            log.u[t, j] = u
+        # forward models: x̂_{t+1}^i = FWD_i([x_t, c]), c = own u_t^i (paired) or u_t (efference), scaled to [0,1]
+        for i in range(n):
+            k = 3 * i + FWD
+            log.inputs[k, t, :nj] = x_t
+            for j in range(nj):
+                u = log.u_mod[t, i, j] if coupling == 0 else log.u[t, j]
+                log.inputs[k, t, nj + j] = (u / M + 1.0) / 2.0
+            _activate(w, nets, k, t, log, h_tmp, y_tmp)
+            for j in range(nj):
+                log.xhat[t, i, j] = y_tmp[j]
+        # the plant: one control step (0.05 s, 13 substeps) with u_t; measure θ_{t+1}, x_{t+1}
+        _plant_step(plant, log.u[t], log.theta[t + 1], log.x[t + 1])
+        for i in range(n):
+            s = 0.0
+            for j in range(nj):
+                e = log.x[t + 1, j] - log.xhat[t, i, j]
+                s += e * e
+            log.pred_sq[t, i] = s
+        # (5.4) feedback-error command u_fb,t+1 = K(θ'_t − θ_{t+1})
+        for j in range(nj):
+            log.u_fb[t + 1, j] = K * (targets_rad[t, j] - log.theta[t + 1, j])
+        # (5.6) learning, gated by λ̃_t = the error proportion of thesis §6.4.4 (learning only)
+        learning_responsibilities(log.lam[t], fp[FP_P], log.lam_learn[t])
+        if learn:
+            _learn(w, g, nets, ip, fp, t, log, err, d_h, d_prev)
+
+
+# -------------------------------------------------------------------------------- API
+
+
+class Imitator:
+    """The architecture bound to its robot and targets: runs epochs, learning or not.
+
+    ``weights`` (``spec.n_params`` float64) are changed in place when learning. Each
+    epoch resets the robot to ``targets.initial`` (zero velocities, fresh MuJoCo state)
+    and clears the networks' memories, so an epoch depends only on the weights.
+    ``epoch(learn=False)`` is the action-generation mode (thesis §5.5).
+    """
+
+    def __init__(self, spec: ArchitectureSpec, robot, targets, weights: np.ndarray):
+        if weights.shape != (spec.n_params,):
+            raise ValueError(f"expected {spec.n_params} weights, got shape {weights.shape}")
+        self.spec, self.robot, self.targets = spec, robot, targets
+        self.weights = np.ascontiguousarray(weights, dtype=np.float64)
+        self._grad = np.zeros_like(self.weights)
+        self._nets, self._ip, self._fp = spec.net_table(), spec.iparams(), spec.fparams()
+        self._plant = Plant.of(robot)
+        self._targets_rad = np.ascontiguousarray(targets.angles, dtype=np.float64)
+        self._targets_scaled = np.ascontiguousarray(robot.scale(targets.angles))
+        self._context = np.ascontiguousarray(targets.one_hot())
+        self.log = EpochLog.empty(spec, targets.steps)
+
+    @property
+    def targets_scaled(self) -> np.ndarray:
+        return self._targets_scaled
+
+    def epoch(self, learn: bool = True, feedforward: bool = True) -> EpochLog:
+        """Run one epoch; returns ``self.log`` (overwritten by the next epoch)."""
+        self.robot.reset(self.targets.initial)
+        run_epoch(self.weights, self._grad, self._nets, self._ip, self._fp, self._targets_scaled,
+                  self._targets_rad, self._context, self._plant, self.log, bool(learn), bool(feedforward))
+        return self.log

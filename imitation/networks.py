@@ -1,0 +1,169 @@
+"""Elman networks (simple recurrent networks) and truncated backpropagation through time.
+
+Thesis §5.1: every model of the architecture is an Elman network — a sigmoid hidden layer
+whose activation at the previous step is fed back as *context* input, sigmoid outputs,
+a bias on every node, weights drawn from N(0, 0.2). Sizes are written ``in-hidden-out``
+(the thesis' "8-4-4").
+
+Storage. The compiled trainer keeps every network's parameters in one flat float64 vector
+``w``; a network is an offset into it plus its sizes (``NetShape``). Its block is laid out
+
+    W_in  (hidden × in), W_ctx (hidden × hidden), b_h (hidden), W_out (out × hidden), b_out (out)
+
+row-major, so weights can be saved, compared and checkpointed as one array.
+
+Learning (thesis (5.6)): Δw = δ · f'(net) · λ · error, i.e. gradient descent on
+½·λ·|target − y|² with f' = y(1 − y) for the sigmoid. The error is backpropagated
+through the context connections for ``depth`` steps (truncated BPTT): depth 1 treats the
+context as a fixed input (plain Elman/SRN training), depth k also propagates into the
+k − 1 earlier steps of the epoch (never past its start, where the memory was cleared).
+The activations of the earlier steps are the ones recorded when they were computed.
+
+The kernels are numba-compiled (``cache=True``) and take plain arrays, so one compiled
+signature serves every experiment.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numba
+import numpy as np
+
+__all__ = [
+    "NetShape",
+    "parse_shape",
+    "n_params",
+    "init_weights",
+    "sigmoid",
+    "elman_forward",
+    "elman_backward",
+]
+
+
+class NetShape(NamedTuple):
+    """Sizes of one Elman network (thesis notation ``n_in-n_hidden-n_out``)."""
+
+    n_in: int
+    n_hidden: int
+    n_out: int
+
+    def __str__(self) -> str:
+        return f"{self.n_in}-{self.n_hidden}-{self.n_out}"
+
+
+def parse_shape(text: str) -> NetShape:
+    """``"8-4-4"`` → ``NetShape(8, 4, 4)``; ``ValueError`` when it is not three positive ints."""
+    parts = str(text).strip().split("-")
+    if len(parts) != 3 or not all(p.strip().isdigit() for p in parts):
+        raise ValueError(f"{text!r} is not of the form IN-HIDDEN-OUT (e.g. '8-4-4')")
+    shape = NetShape(*(int(p) for p in parts))
+    if min(shape) < 1:
+        raise ValueError(f"{text!r}: every layer needs at least one node")
+    return shape
+
+
+def n_params(shape: NetShape) -> int:
+    """Number of weights and biases of one network."""
+    i, h, o = shape
+    return h * i + h * h + h + o * h + o
+
+
+def init_weights(rng: np.random.Generator, shape: NetShape, std: float = 0.2) -> np.ndarray:
+    """Initial weights and biases, all drawn from N(0, std) (thesis §5.4: std 0.2)."""
+    return rng.normal(0.0, std, size=n_params(shape))
+
+
+@numba.njit(cache=True, inline="always")
+def sigmoid(z: float) -> float:
+    """Thesis (5.1): 1 / (1 + e^(−z)), written to avoid overflow for large |z|."""
+    if z >= 0.0:
+        return 1.0 / (1.0 + math.exp(-z))
+    e = math.exp(z)
+    return e / (1.0 + e)
+
+
+@numba.njit(cache=True)
+def elman_forward(w, off, n_in, n_hid, n_out, x, h_prev, h, y):
+    """One step: h = σ(W_in x + W_ctx h_prev + b_h), y = σ(W_out h + b_out).
+
+    ``h_prev`` is the context (the hidden activation of the previous step, zeros after the
+    memory is cleared). Writes ``h`` (n_hid) and ``y`` (n_out).
+    """
+    wi = off
+    wc = wi + n_hid * n_in
+    bh = wc + n_hid * n_hid
+    wo = bh + n_hid
+    bo = wo + n_out * n_hid
+    for j in range(n_hid):
+        s = w[bh + j]
+        row = wi + j * n_in
+        for k in range(n_in):
+            s += w[row + k] * x[k]
+        row = wc + j * n_hid
+        for k in range(n_hid):
+            s += w[row + k] * h_prev[k]
+        h[j] = sigmoid(s)
+    for o in range(n_out):
+        s = w[bo + o]
+        row = wo + o * n_hid
+        for j in range(n_hid):
+            s += w[row + j] * h[j]
+        y[o] = sigmoid(s)
+
+
+@numba.njit(cache=True)
+def elman_backward(w, g, off, n_in, n_hid, n_out, xs, hs, t, depth, y, err, scale, d_h, d_prev):
+    """Accumulate ``scale`` · (the weight change of (5.6)) for the output of step ``t`` into ``g``.
+
+    ``err`` is target − output (in the output's [0, 1] units) of the output ``y`` made at
+    step ``t``; ``scale`` = δ·λ. ``xs[s]`` is the input of step s, ``hs[s + 1]`` its hidden
+    activation and ``hs[0]`` the cleared memory (zeros), so ``hs[s]`` is step s's context.
+    The error flows back through the context weights for ``depth`` steps, not past s = 0.
+    ``d_h``/``d_prev`` are scratch vectors of length ≥ n_hid. ``g`` is only added to, so
+    online learning applies it after each step and batch learning could sum an epoch.
+    """
+    wi = off
+    wc = wi + n_hid * n_in
+    bh = wc + n_hid * n_hid
+    wo = bh + n_hid
+    bo = wo + n_out * n_hid
+    h_t = hs[t + 1]
+    # output layer: δ_o = λ·error·f'(net_o)
+    for j in range(n_hid):
+        d_h[j] = 0.0
+    for o in range(n_out):
+        d_o = scale * err[o] * y[o] * (1.0 - y[o])
+        g[bo + o] += d_o
+        row = wo + o * n_hid
+        for j in range(n_hid):
+            g[row + j] += d_o * h_t[j]
+            d_h[j] += w[row + j] * d_o
+    for j in range(n_hid):
+        d_h[j] *= h_t[j] * (1.0 - h_t[j])
+    # hidden layer, back through time over the context connections
+    s = t
+    for k in range(depth):
+        x = xs[s]
+        h_ctx = hs[s]
+        for j in range(n_hid):
+            dj = d_h[j]
+            g[bh + j] += dj
+            row = wi + j * n_in
+            for m in range(n_in):
+                g[row + m] += dj * x[m]
+            row = wc + j * n_hid
+            for m in range(n_hid):
+                g[row + m] += dj * h_ctx[m]
+        if k + 1 == depth or s == 0:
+            break
+        # δ_h(s−1) = (W_ctxᵀ δ_h(s)) ⊙ f'(h(s−1)), where h(s−1) = hs[s]
+        for m in range(n_hid):
+            acc = 0.0
+            for j in range(n_hid):
+                acc += w[wc + j * n_hid + m] * d_h[j]
+            d_prev[m] = acc * h_ctx[m] * (1.0 - h_ctx[m])
+        for m in range(n_hid):
+            d_h[m] = d_prev[m]
+        s -= 1

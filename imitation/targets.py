@@ -1,0 +1,199 @@
+"""Target sequences: the scripted Ks and cheerleader motions, and captured joint angles.
+
+A ``Targets`` is what an epoch imitates: θ'_t for t = 0 … T−1 (``angles``, radians, the
+target for step t + 1), the robot's pose at t = 0 (``initial``) and the context of every
+step (an index into ``labels``; the networks get it one-hot).
+
+Scripted targets (thesis §6.1–6.2: "the joint velocities of breve was set from MatLab
+and the resulting joint angles were collected"). The simulated robot is driven with
+scripted joint velocities and its angles after every control step are the targets, so
+they are reachable by construction. Each movement gives every joint it moves a smooth
+velocity profile v(s) = A·sin(2π·c·(s + ½)/n) over its n steps (c cycles: up and back
+once for c = 1, so the joint returns where it started); joints not listed get 0. Because
+a velocity servo under gravity sags when commanded 0 (``sim.robot``), the script adds a
+holding correction k·(θ_ref − θ) with k = 10 1/s towards the integral θ_ref of the script,
+as a demonstrator holds its posture. All start from the arms slightly down (shoulder X
+−0.4 rad, about 23° below horizontal), everything else 0.
+
+* ``ks`` (4 DOF, 2 × 60 steps, contexts "left K", "right K"): the left arm (l_shoulder_x,
+  A = 1.0 rad/s → up to ≈ +0.55 rad) and left leg (l_hip_y, A = 0.5 rad/s → ≈ 0.48 rad
+  sideways) rise together and come back — a "K" with the body as its stem — then the
+  same on the right side.
+* ``cheerleader`` (7 DOF, 53 + 53 + 54 steps, contexts "arms up", "punch and kick",
+  "jump and wave"): (1) both arms raised in the frontal plane (shoulder X, A = 1.2);
+  (2) both arms swung forward (shoulder Y, A = 1.0) while the right leg kicks forward
+  (r_hip_x, A = 0.8); (3) the left arm waves twice (l_shoulder_x, A = 1.5, c = 2) while
+  the right leg goes sideways (r_hip_y, A = 0.6) and the left leg forward (l_hip_x, 0.6).
+
+Captured targets (``source = "angles"``): the capture pipeline's CSV (columns ``time``,
+``step``, one column per robot joint in radians, ``context``); rows with an empty context
+are the lead-in and are dropped; the robot starts at the first remaining pose.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from mocap.files import InputError
+from sim.joints import joint
+
+__all__ = ["Targets", "Movement", "SCRIPTS", "scripted_targets", "read_angles_csv", "load_targets"]
+
+HOLD_GAIN = 10.0  # 1/s, the scripted demonstrator's posture-holding correction
+ARMS_SLIGHTLY_DOWN = {"r_shoulder_x": -0.4, "l_shoulder_x": -0.4}
+
+
+@dataclass(frozen=True)
+class Targets:
+    """A target sequence of T steps over ``joints``."""
+
+    name: str
+    joints: tuple[str, ...]
+    angles: np.ndarray  # (T, J) radians, θ'_t = the target for step t + 1
+    initial: np.ndarray  # (J,) radians, the pose at t = 0
+    context: np.ndarray  # (T,) int64 index into labels
+    labels: tuple[str, ...]
+
+    @property
+    def steps(self) -> int:
+        return int(self.angles.shape[0])
+
+    def one_hot(self) -> np.ndarray:
+        """(T, C) float64 context vectors y_t."""
+        out = np.zeros((self.steps, len(self.labels)))
+        out[np.arange(self.steps), self.context] = 1.0
+        return out
+
+
+@dataclass(frozen=True)
+class Movement:
+    """One scripted movement: ``steps`` control steps; joint → (A rad/s, cycles)."""
+
+    label: str
+    steps: int
+    profile: Mapping[str, tuple[float, float]]
+
+
+SCRIPTS: dict[str, tuple[tuple[str, ...], tuple[Movement, ...]]] = {
+    "ks": (
+        ("r_shoulder_x", "l_shoulder_x", "r_hip_y", "l_hip_y"),
+        (
+            Movement("left K", 60, {"l_shoulder_x": (1.0, 1), "l_hip_y": (0.5, 1)}),
+            Movement("right K", 60, {"r_shoulder_x": (1.0, 1), "r_hip_y": (0.5, 1)}),
+        ),
+    ),
+    "cheerleader": (
+        ("r_shoulder_x", "r_shoulder_y", "l_shoulder_x", "l_shoulder_y", "r_hip_x", "r_hip_y", "l_hip_x"),
+        (
+            Movement("arms up", 53, {"r_shoulder_x": (1.2, 1), "l_shoulder_x": (1.2, 1)}),
+            Movement("punch and kick", 53, {"r_shoulder_y": (1.0, 1), "l_shoulder_y": (1.0, 1), "r_hip_x": (0.8, 1)}),
+            Movement("jump and wave", 54, {"l_shoulder_x": (1.5, 2), "r_hip_y": (0.6, 1), "l_hip_x": (0.6, 1)}),
+        ),
+    ),
+}
+
+
+def scripted_velocities(joints: Sequence[str], movements: Sequence[Movement]) -> tuple[np.ndarray, np.ndarray]:
+    """(T, J) scripted joint velocities (rad/s) and the (T,) movement index of each step."""
+    blocks, context = [], []
+    for index, move in enumerate(movements):
+        s = np.arange(move.steps) + 0.5
+        v = np.zeros((move.steps, len(joints)))
+        for name, (amplitude, cycles) in move.profile.items():
+            v[:, joints.index(name)] = amplitude * np.sin(2 * np.pi * cycles * s / move.steps)
+        blocks.append(v)
+        context.append(np.full(move.steps, index, dtype=np.int64))
+    return np.concatenate(blocks), np.concatenate(context)
+
+
+def scripted_targets(name: str, robot) -> Targets:
+    """Drive ``robot`` (a ``sim.robot.Robot`` over the script's joints) with script ``name``."""
+    joints, movements = SCRIPTS[name]
+    if tuple(robot.joints) != joints:
+        raise InputError(None, f"the {name} script moves {', '.join(joints)}; robot.active must list exactly these, "
+                               f"in this order (got {', '.join(robot.joints)})")
+    velocities, context = scripted_velocities(joints, movements)
+    initial = np.array([ARMS_SLIGHTLY_DOWN.get(j, 0.0) for j in joints])
+    dt = robot.control_dt
+    theta = robot.reset(initial)
+    reference = theta.copy()
+    angles = np.empty_like(velocities)
+    for t, v in enumerate(velocities):
+        command = v + HOLD_GAIN * (reference - theta)
+        reference = reference + v * dt
+        theta = robot.step(command)
+        angles[t] = theta
+    return Targets(name, joints, angles, initial, context, tuple(m.label for m in movements))
+
+
+def read_angles_csv(path: str | Path, joints: Sequence[str]) -> Targets:
+    """Targets from a joint-angle CSV (``time, step, <joint columns>, context``)."""
+    from mocap.angles import read_angles
+
+    path = Path(path)
+    table = read_angles(path)  # InputError for a missing or unreadable file
+    missing = [c for c in joints if c not in table.columns]
+    if missing:
+        raise InputError(path, f"missing joint column(s) {', '.join(missing)}; the file has {', '.join(map(str, table.columns))}", line=1)
+    context = table["context"].astype(str).str.strip()
+    keep = (context != "").to_numpy()
+    if not keep.any():
+        raise InputError(path, "no row has a context (a movement label); nothing to imitate")
+    angles = table.loc[keep, list(joints)].to_numpy(dtype=np.float64)
+    rows = np.flatnonzero(keep)
+    bad = ~np.isfinite(angles)
+    if bad.any():
+        r, c = np.argwhere(bad)[0]
+        raise InputError(path, f"{joints[c]} is missing or not finite", line=int(rows[r]) + 2)
+    for c, name in enumerate(joints):
+        lo, hi = joint(name).range
+        out = (angles[:, c] < lo - 0.5) | (angles[:, c] > hi + 0.5)
+        if out.any():
+            r = int(np.argmax(out))
+            raise InputError(path, f"{name} = {angles[r, c]:g} rad is far outside the joint's range [{lo:g}, {hi:g}] "
+                                   "(angles must be in radians)", line=int(rows[r]) + 2)
+    labels: list[str] = []
+    for label in context[keep]:
+        if label not in labels:
+            labels.append(label)
+    index = np.array([labels.index(c) for c in context[keep]], dtype=np.int64)
+    lower = np.array([joint(n).range[0] for n in joints])
+    upper = np.array([joint(n).range[1] for n in joints])
+    clipped = np.clip(angles, lower, upper)  # the robot cannot go beyond its limits anyway
+    return Targets(path.name.split(".")[0], tuple(joints), clipped, clipped[0].copy(), index, tuple(labels))
+
+
+def _produce_angles(path: Path, raw: Path) -> None:
+    """Run the capture pipeline (ingest → angles) to make the missing CSV ``path`` from ``raw``."""
+    if not raw.exists():
+        raise InputError(path, f"joint-angle file not found, and neither is the raw capture {raw} it is made from "
+                               "(generate it with `dance synth ymca`)")
+    try:
+        from mocap.angles import angles_stage
+        from mocap.ingest import ingest
+    except ImportError as exc:
+        raise InputError(path, f"joint-angle file not found and the capture pipeline is unavailable ({exc}); "
+                               f"run `dance ingest {raw}` and `dance angles`") from None
+    markers = ingest(raw, path.parent, raw.stem.split(".")[0])
+    angles_stage(markers.markers_path, path.parent)
+    if not path.exists():
+        raise InputError(path, f"the capture pipeline ran on {raw} but did not write this file")
+
+
+def load_targets(config, robot=None) -> Targets:
+    """The targets of a config (``ExperimentConfig``); ``robot`` is needed for scripts."""
+    t = config.targets
+    if t.source in SCRIPTS:
+        if robot is None:
+            from sim.robot import Robot
+
+            robot = Robot(config.robot.active, config.robot.fixed)
+        return scripted_targets(t.source, robot)
+    path = Path(t.path)
+    if not path.exists() and t.raw:
+        _produce_angles(path, Path(t.raw))
+    return read_angles_csv(path, config.robot.active)

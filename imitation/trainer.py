@@ -1,0 +1,492 @@
+"""Training runs: the epoch loop, the run directory, checkpoints, resume, metrics, summary.
+
+``train(config)`` creates a run directory (default ``runs/<experiment>-<seed>-<time>``,
+never overwritten) and fills it:
+
+``config.toml``      the resolved config (every default written out; reloadable).
+``checkpoint.npz``   weights after ``epochs_done`` epochs, the metrics so far, the targets and
+                     the feedback-only baseline; written atomically at the start, every
+                     ``run.checkpoint_every`` epochs and at the end (no object arrays:
+                     ``np.load(..., allow_pickle=False)`` reads it).
+``metrics.csv``      one row per epoch (``METRICS_DOC``), rewritten atomically with each checkpoint.
+``epochs/epoch_NNNNN.parquet``  per-step detail of epochs 0, every ``run.detail_every``, the
+                     last (``DETAIL_DOC``).
+``recording.rrd``    written at the end from metrics.csv and the detail files (so a resumed
+                     run records everything), see ``imitation.recording``.
+``timing.json``      ``created`` and the accumulated ``wall_seconds`` (the only run-dependent file).
+``summary.json``     written last: the run's headline numbers (``summarise``).
+
+Epochs are numbered from 0. Every epoch starts from the robot's initial pose with the
+networks' memories cleared, and nothing but the weights carries over, so a run resumed
+from a checkpoint (``resume``) gives bit-for-bit the files of an uninterrupted run; only
+``timing.json`` and the ``created``/``wall_seconds``/``control_steps_per_second`` fields of
+``summary.json`` differ between runs.
+
+For later stages: ``load_run(run_dir)`` gives a ``Run`` whose ``imitator.epoch(learn=False)``
+is the action-generation mode; ``epoch_metrics``/``detail_table`` turn its ``EpochLog`` into
+the same numbers and columns as training.
+"""
+
+from __future__ import annotations
+
+import io
+import time
+import zipfile
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from mocap.files import TEMP_PREFIX, InputError, atomic_write_bytes, atomic_write_json, atomic_write_text, safe_name
+
+from .architecture import FWD, INV, RP, ArchitectureSpec, EpochLog, Imitator
+from .config import ExperimentConfig, architecture_spec, load_config, resolve, to_toml
+from .targets import Targets, load_targets
+
+__all__ = [
+    "METRICS_DOC",
+    "DETAIL_DOC",
+    "Run",
+    "TrainResult",
+    "metric_columns",
+    "feedback_ratio",
+    "epoch_metrics",
+    "detail_table",
+    "detail_epochs",
+    "train",
+    "resume",
+    "load_run",
+    "read_metrics",
+    "train_command",
+]
+
+METRICS_DOC = """\
+metrics.csv, one row per epoch (sums and means over the epoch's T steps t = 0 … T−1):
+  epoch                 0-based epoch number
+  pred_err_<i>          Σ_t |x_{t+1} − x̂^i_{t+1}| of module i (Euclidean over joints, scaled units)
+  pred_err_lambda_<i>   Σ_t λ_t^i |x_{t+1} − x̂^i_{t+1}| (the error while in charge)
+  u_fb_sum              Σ_t |u_fb,t+1| (rad/s, Euclidean over joints): the feedback error of every step
+  fb_ratio_mean/_std    mean and s.d. over steps of |u_fb,t| / |u_t| (Euclidean norms over joints;
+                        0 when |u_t| = 0; step 0 has u_fb,0 = 0)
+  transitions           winner changes (winner = argmax_i λ_t^i), counting the first: 1 + #changes
+  abs_error_sum         Σ_t Σ_j |x'_t − x_{t+1}| (scaled units, the thesis' summed absolute error)
+  tracking_mae_deg      mean over steps and joints of |θ'_t − θ_{t+1}| in degrees
+  rp_mean, rp_std       mean and s.d. of the priors p_t^i over steps and modules
+"""
+
+DETAIL_DOC = """\
+epochs/epoch_NNNNN.parquet, one row per step t (wide format):
+  step, context (index), context_label, winner (argmax λ_t), fb_ratio (|u_fb,t| / |u_t|)
+  desired_<joint>   θ'_t, the target for t+1 (rad)      actual_<joint>  θ_{t+1}, reached (rad)
+  u_<joint>         u_t, the command sent (rad/s)        u_fb_<joint>    u_fb,t, its feedback part (rad/s)
+  m<i>_lambda, m<i>_lambda_learn, m<i>_p       λ_t^i, λ̃_t^i (after P, for learning), prior p_t^i
+  m<i>_pred_err                                |x_{t+1} − x̂^i_{t+1}| (scaled units)
+  m<i>_u_<joint>, m<i>_xhat_<joint>            inverse command u_t^i (rad/s), prediction x̂^i_{t+1} (scaled)
+  m<i>_fwd_h<k>, m<i>_inv_h<k>, m<i>_rp_h<k>   hidden node k of module i's forward model, inverse
+                                               model and responsibility predictor at step t
+"""
+
+_CHECKPOINT = "checkpoint.npz"
+_METRICS = "metrics.csv"
+_TIMING = "timing.json"
+_SUMMARY = "summary.json"
+_CONFIG = "config.toml"
+
+
+# ---------------------------------------------------------------------------- metrics
+
+
+def metric_columns(n_modules: int) -> list[str]:
+    return [
+        "epoch",
+        *(f"pred_err_{i}" for i in range(n_modules)),
+        *(f"pred_err_lambda_{i}" for i in range(n_modules)),
+        "u_fb_sum", "fb_ratio_mean", "fb_ratio_std", "transitions",
+        "abs_error_sum", "tracking_mae_deg", "rp_mean", "rp_std",
+    ]
+
+
+_INT_COLUMNS = ("epoch", "transitions")
+
+
+def feedback_ratio(log: EpochLog) -> np.ndarray:
+    """|u_fb,t| / |u_t| per step (norms over joints); 0 where |u_t| = 0."""
+    fb = np.sqrt(np.einsum("tj,tj->t", log.u_fb[:-1], log.u_fb[:-1]))
+    u = np.sqrt(np.einsum("tj,tj->t", log.u, log.u))
+    return np.divide(fb, u, out=np.zeros_like(fb), where=u > 0)
+
+
+def epoch_metrics(log: EpochLog, targets_scaled: np.ndarray, targets_rad: np.ndarray) -> np.ndarray:
+    """The metrics of one epoch, in ``metric_columns`` order without ``epoch``."""
+    pred = np.sqrt(log.pred_sq)
+    ratio = feedback_ratio(log)
+    winner = np.argmax(log.lam, axis=1)
+    transitions = 1 + int(np.count_nonzero(winner[1:] != winner[:-1]))
+    u_fb_next = log.u_fb[1:]
+    return np.concatenate([
+        pred.sum(axis=0),
+        (log.lam * pred).sum(axis=0),
+        [
+            np.sqrt(np.einsum("tj,tj->t", u_fb_next, u_fb_next)).sum(),
+            ratio.mean(),
+            ratio.std(),
+            transitions,
+            np.abs(targets_scaled - log.x[1:]).sum(),
+            np.degrees(np.abs(targets_rad - log.theta[1:]).mean()),
+            log.p.mean(),
+            log.p.std(),
+        ],
+    ])
+
+
+def _csv_line(epoch: int, row: np.ndarray, columns: list[str]) -> str:
+    cells = [str(epoch)]
+    for name, value in zip(columns[1:], row):
+        cells.append(str(int(value)) if name in _INT_COLUMNS else repr(float(value)))
+    return ",".join(cells)
+
+
+def read_metrics(run_dir: str | Path):
+    """metrics.csv of a run as a pandas DataFrame."""
+    import pandas as pd
+
+    path = Path(run_dir) / _METRICS
+    if not path.exists():
+        raise InputError(path, "no metrics yet (the run has not reached its first checkpoint)")
+    return pd.read_csv(path)
+
+
+def detail_table(log: EpochLog, targets: Targets, spec: ArchitectureSpec):
+    """The per-step detail of one epoch as a ``pyarrow.Table`` (columns: ``DETAIL_DOC``)."""
+    import pyarrow as pa
+
+    steps = targets.steps
+    cols: dict[str, np.ndarray] = {
+        "step": np.arange(steps, dtype=np.int64),
+        "context": targets.context.astype(np.int64),
+        "context_label": np.array(targets.labels, dtype=object)[targets.context],
+        "winner": np.argmax(log.lam, axis=1).astype(np.int64),
+        "fb_ratio": feedback_ratio(log),
+    }
+    for j, name in enumerate(targets.joints):
+        cols[f"desired_{name}"] = targets.angles[:, j]
+        cols[f"actual_{name}"] = log.theta[1:, j]
+        cols[f"u_{name}"] = log.u[:, j]
+        cols[f"u_fb_{name}"] = log.u_fb[:-1, j]
+    pred = np.sqrt(log.pred_sq)
+    for i in range(spec.n_modules):
+        cols[f"m{i}_lambda"] = log.lam[:, i]
+        cols[f"m{i}_lambda_learn"] = log.lam_learn[:, i]
+        cols[f"m{i}_p"] = log.p[:, i]
+        cols[f"m{i}_pred_err"] = pred[:, i]
+        for j, name in enumerate(targets.joints):
+            cols[f"m{i}_u_{name}"] = log.u_mod[:, i, j]
+        for j, name in enumerate(targets.joints):
+            cols[f"m{i}_xhat_{name}"] = log.xhat[:, i, j]
+        for kind, short in ((FWD, "fwd"), (INV, "inv"), (RP, "rp")):
+            for k in range(spec.shape(kind).n_hidden):
+                cols[f"m{i}_{short}_h{k}"] = log.hidden[3 * i + kind, 1:, k]
+    return pa.table({k: pa.array(np.ascontiguousarray(v) if v.dtype != object else v.tolist()) for k, v in cols.items()})
+
+
+def detail_epochs(epochs: int, every: int) -> list[int]:
+    """Epochs with a detail file: the first, every ``every``-th, the last."""
+    return sorted({0, epochs - 1, *range(0, epochs, every)})
+
+
+# ------------------------------------------------------------------------- run state
+
+
+@dataclass
+class Run:
+    """A run directory loaded for use: config, targets, robot, trained imitator."""
+
+    dir: Path
+    config: ExperimentConfig
+    spec: ArchitectureSpec
+    targets: Targets
+    imitator: Imitator
+    epochs_done: int
+    metrics: np.ndarray  # (epochs_done, len(metric_columns) - 1)
+    baseline_mae_deg: float
+    csv_lines: list[str] = field(default_factory=list)  # metrics.csv so far (header + a line per epoch)
+
+
+def _robot_for(config: ExperimentConfig):
+    from sim.robot import Robot
+
+    return Robot(config.robot.active, config.robot.fixed)
+
+
+_CHECKPOINT_KEYS = ("weights", "epochs_done", "metrics", "metric_columns", "baseline_mae_deg", "targets_angles",
+                    "targets_initial", "targets_context", "targets_labels", "targets_joints", "targets_name")
+
+
+def _checkpoint_bytes(run: Run) -> bytes:
+    """checkpoint.npz as bytes: plain arrays, fixed zip timestamps (same run → same bytes)."""
+    t = run.targets
+    arrays = dict(zip(_CHECKPOINT_KEYS, (
+        run.imitator.weights, np.int64(run.epochs_done), run.metrics[: run.epochs_done],
+        np.array(metric_columns(run.spec.n_modules)[1:]), np.float64(run.baseline_mae_deg),
+        t.angles, t.initial, t.context, np.array(t.labels, dtype=np.str_), np.array(t.joints, dtype=np.str_),
+        np.array(t.name, dtype=np.str_),
+    )))
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED) as zf:
+        for name, value in arrays.items():
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            with zf.open(info, "w", force_zip64=True) as fh:
+                np.lib.format.write_array(fh, np.asanyarray(value), allow_pickle=False)
+    return buf.getvalue()
+
+
+def _read_checkpoint(run_dir: Path) -> dict[str, np.ndarray]:
+    path = run_dir / _CHECKPOINT
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except FileNotFoundError:
+        raise InputError(path, "no checkpoint in this run directory") from None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise InputError(path, f"damaged checkpoint ({exc})") from None
+    missing = [k for k in _CHECKPOINT_KEYS if k not in data]
+    if missing:
+        raise InputError(path, f"damaged checkpoint (missing {', '.join(missing)})")
+    return data
+
+
+def load_run(run_dir: str | Path) -> Run:
+    """A run directory's config, targets and latest weights (for resuming or evaluating)."""
+    run_dir = Path(run_dir)
+    if not (run_dir / _CONFIG).exists():
+        raise InputError(run_dir, "not a run directory (no config.toml)")
+    config = load_config(run_dir / _CONFIG)
+    z = _read_checkpoint(run_dir)
+    targets = Targets(
+        str(z["targets_name"]), tuple(str(s) for s in z["targets_joints"]), z["targets_angles"],
+        z["targets_initial"], z["targets_context"], tuple(str(s) for s in z["targets_labels"]),
+    )
+    if targets.joints != tuple(config.robot.active):
+        raise InputError(run_dir / _CHECKPOINT, "checkpoint targets do not match config.toml's robot.active")
+    spec = architecture_spec(config, len(targets.labels))
+    if z["weights"].shape != (spec.n_params,):
+        raise InputError(run_dir / _CHECKPOINT, f"has {z['weights'].size} weights; config.toml's architecture needs {spec.n_params}")
+    imitator = Imitator(spec, _robot_for(config), targets, z["weights"].astype(np.float64))
+    epochs_done = int(z["epochs_done"])
+    metrics = np.zeros((config.run.epochs, len(metric_columns(spec.n_modules)) - 1))
+    if not 0 <= epochs_done <= config.run.epochs or z["metrics"].shape != (epochs_done, metrics.shape[1]):
+        raise InputError(run_dir / _CHECKPOINT, f"damaged checkpoint ({epochs_done} epochs done, metrics "
+                                                f"{z['metrics'].shape}, config.toml has {config.run.epochs} epochs)")
+    metrics[:epochs_done] = z["metrics"]
+    return Run(run_dir, config, spec, targets, imitator, epochs_done, metrics, float(z["baseline_mae_deg"]))
+
+
+# ----------------------------------------------------------------------------- training
+
+
+def _default_run_dir(config: ExperimentConfig, base: Path) -> Path:
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    stem = f"{safe_name(config.experiment, 'experiment name')}-{config.run.seed}-{stamp}"
+    candidate, n = base / stem, 1
+    while candidate.exists():
+        n += 1
+        candidate = base / f"{stem}-{n}"
+    return candidate
+
+
+def _new_run_dir(out: Path | None, config: ExperimentConfig, base: Path) -> Path:
+    run_dir = Path(out) if out is not None else _default_run_dir(config, base)
+    if run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
+        raise InputError(run_dir, "exists and is not empty; a run directory is never overwritten "
+                                  "(choose another --out, or --resume it)")
+    try:
+        (run_dir / "epochs").mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(run_dir, f"cannot create the run directory ({exc.strerror})") from None
+    return run_dir
+
+
+def train(
+    config: ExperimentConfig,
+    out: str | Path | None = None,
+    *,
+    base_dir: str | Path = "runs",
+    progress: bool = True,
+) -> "TrainResult":
+    """Train ``config`` in a new run directory (summary.json holds ``result.summary``)."""
+    robot = _robot_for(config)
+    targets = load_targets(config, robot)
+    config = resolve(config, len(targets.labels))
+    spec = architecture_spec(config, len(targets.labels))
+    run_dir = _new_run_dir(Path(out) if out is not None else None, config, Path(base_dir))
+    atomic_write_text(run_dir / _CONFIG, to_toml(config))
+    imitator = Imitator(spec, robot, targets, spec.init_weights(config.run.seed))
+    baseline = _feedback_only_mae(imitator)
+    metrics = np.zeros((config.run.epochs, len(metric_columns(spec.n_modules)) - 1))
+    run = Run(run_dir, config, spec, targets, imitator, 0, metrics, baseline)
+    created = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    _write_checkpoint(run, created, 0.0)
+    return _continue(run, created, 0.0, progress)
+
+
+def resume(run_dir: str | Path, *, progress: bool = True) -> "TrainResult":
+    """Continue a killed run from its checkpoint; the files equal an uninterrupted run's."""
+    run = load_run(run_dir)
+    for stale in [*run.dir.glob(TEMP_PREFIX + "*"), *run.dir.glob("epochs/" + TEMP_PREFIX + "*")]:
+        stale.unlink(missing_ok=True)  # half-written files of the killed process
+    timing = _read_timing(run.dir)
+    return _continue(run, timing.get("created", ""), float(timing.get("wall_seconds", 0.0)), progress)
+
+
+def _feedback_only_mae(imitator: Imitator) -> float:
+    """Tracking error (deg) of the feedback controller alone (modules off, u = u_fb)."""
+    log = imitator.epoch(learn=False, feedforward=False)
+    return float(np.degrees(np.abs(imitator.targets.angles - log.theta[1:]).mean()))
+
+
+def _read_timing(run_dir: Path) -> dict:
+    import json
+
+    try:
+        return json.loads((run_dir / _TIMING).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+
+
+def _write_checkpoint(run: Run, created: str, wall: float) -> None:
+    columns = metric_columns(run.spec.n_modules)
+    lines = run.csv_lines
+    if not lines:
+        lines.append(",".join(columns))
+    lines.extend(_csv_line(e, run.metrics[e], columns) for e in range(len(lines) - 1, run.epochs_done))
+    atomic_write_text(run.dir / _METRICS, "\n".join(lines) + "\n")
+    atomic_write_bytes(run.dir / _CHECKPOINT, _checkpoint_bytes(run))
+    atomic_write_json(run.dir / _TIMING, {"created": created, "wall_seconds": round(wall, 3)})
+
+
+def _write_detail(run: Run, epoch: int, log: EpochLog) -> None:
+    import pyarrow.parquet as pq
+
+    buf = io.BytesIO()
+    pq.write_table(detail_table(log, run.targets, run.spec), buf, compression="zstd")
+    atomic_write_bytes(run.dir / "epochs" / f"epoch_{epoch:05d}.parquet", buf.getvalue())
+
+
+def _continue(run: Run, created: str, wall: float, progress: bool) -> "TrainResult":
+    """The epoch loop from ``run.epochs_done`` to the end, then recording and summary."""
+    from tqdm import tqdm
+
+    cfg = run.config.run
+    detail = set(detail_epochs(cfg.epochs, cfg.detail_every))
+    imitator = run.imitator
+    xs, xr = imitator.targets_scaled, run.targets.angles
+    tracking = metric_columns(run.spec.n_modules).index("tracking_mae_deg") - 1
+    bar = tqdm(total=cfg.epochs, initial=run.epochs_done, desc=run.config.experiment, unit="epoch",
+               disable=not progress, dynamic_ncols=True, mininterval=0.5)
+    start = time.perf_counter()
+    try:
+        for epoch in range(run.epochs_done, cfg.epochs):
+            log = imitator.epoch(learn=True)
+            row = epoch_metrics(log, xs, xr)
+            run.metrics[epoch] = row
+            run.epochs_done = epoch + 1
+            if epoch in detail:
+                _write_detail(run, epoch, log)
+            if run.epochs_done % cfg.checkpoint_every == 0 and run.epochs_done < cfg.epochs:
+                _write_checkpoint(run, created, wall + time.perf_counter() - start)
+            bar.set_postfix_str(f"tracking {row[tracking]:.2f}°", refresh=False)
+            bar.update(1)
+    finally:
+        bar.close()
+    wall += time.perf_counter() - start
+    _write_checkpoint(run, created, wall)
+    if cfg.rrd:
+        from .recording import write_recording
+
+        write_recording(run)
+    summary = summarise(run, created, wall)
+    atomic_write_json(run.dir / _SUMMARY, summary)
+    return TrainResult(run.dir, summary)
+
+
+def summarise(run: Run, created: str, wall: float) -> dict:
+    """summary.json: headline numbers of the last epoch and the run."""
+    columns = metric_columns(run.spec.n_modules)[1:]
+    m = run.metrics[: run.epochs_done]
+    col = {name: m[:, k] for k, name in enumerate(columns)}
+    last = {name: float(v[-1]) for name, v in col.items()}
+    first10 = float(col["fb_ratio_mean"][:10].mean())
+    last10 = float(col["fb_ratio_mean"][-10:].mean())
+    steps = run.epochs_done * run.targets.steps
+    return {
+        "experiment": run.config.experiment,
+        "variant": run.config.architecture.variant,
+        "seed": run.config.run.seed,
+        "epochs": run.epochs_done,
+        "steps_per_epoch": run.targets.steps,
+        "tracking_mae_deg": last["tracking_mae_deg"],
+        "feedback_only_mae_deg": run.baseline_mae_deg,
+        "feedback_ratio_mean": last["fb_ratio_mean"],
+        "feedback_ratio_first10": first10,
+        "feedback_ratio_last10": last10,
+        "feedback_ratio_fall": first10 / last10 if last10 > 0 else None,
+        "transitions": int(last["transitions"]),
+        "rp_mean": last["rp_mean"],
+        "rp_std": last["rp_std"],
+        "prediction_error": [last[f"pred_err_{i}"] for i in range(run.spec.n_modules)],
+        "wall_seconds": round(wall, 3),
+        "control_steps_per_second": round(steps / wall, 1) if wall > 0 else None,
+        "created": created,
+    }
+
+
+@dataclass
+class TrainResult:
+    """A finished run: its directory and summary."""
+
+    dir: Path
+    summary: dict
+
+    def summary_lines(self) -> list[str]:
+        s = self.summary
+        fall = s["feedback_ratio_fall"]
+        return [
+            f"{s['experiment']} (seed {s['seed']}): {s['epochs']} epochs x {s['steps_per_epoch']} steps in "
+            f"{s['wall_seconds']:.1f} s ({s['control_steps_per_second']:.0f} control steps/s)",
+            f"  tracking error (last epoch) {s['tracking_mae_deg']:.2f} deg; feedback controller alone "
+            f"{s['feedback_only_mae_deg']:.2f} deg",
+            f"  feedback ratio |u_fb|/|u|: {s['feedback_ratio_first10']:.3f} (first 10 epochs) -> "
+            f"{s['feedback_ratio_last10']:.3f} (last 10)" + (f", {fall:.1f}x lower" if fall else ""),
+            f"  winner transitions {s['transitions']}; responsibility predictor p mean {s['rp_mean']:.3f}, "
+            f"s.d. {s['rp_std']:.3f}",
+            f"  wrote {self.dir}/ (summary.json, metrics.csv, checkpoint.npz, epochs/"
+            + (", recording.rrd)" if (self.dir / "recording.rrd").exists() else ")"),
+        ]
+
+
+def train_command(
+    experiment: str | None,
+    *,
+    epochs: int | None = None,
+    seed: int | None = None,
+    out: str | Path | None = None,
+    resume_dir: str | Path | None = None,
+    sets: tuple[str, ...] = (),
+    detail_every: int | None = None,
+    no_rrd: bool = False,
+    progress: bool = True,
+) -> TrainResult:
+    """``dance train``: a new run of EXPERIMENT|CONFIG.toml, or ``--resume RUN_DIR``."""
+    if resume_dir is not None:
+        given = [name for name, v in (("EXPERIMENT", experiment), ("--epochs", epochs), ("--seed", seed), ("--out", out),
+                                      ("--set", sets or None), ("--detail-every", detail_every),
+                                      ("--no-rrd", no_rrd or None)) if v is not None]
+        if given:
+            raise InputError("--resume", f"continues a run with its own config.toml; do not give {', '.join(given)}")
+        return resume(resume_dir, progress=progress)
+    if experiment is None:
+        raise InputError(None, "give an EXPERIMENT (a name or a CONFIG.toml) or --resume RUN_DIR")
+    config = load_config(experiment, sets, epochs=epochs, seed=seed, detail_every=detail_every,
+                         rrd=False if no_rrd else None)
+    return train(config, out, progress=progress)
