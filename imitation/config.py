@@ -28,6 +28,7 @@ from mocap.files import InputError
 from sim.joints import JOINT_NAMES, joint
 
 from .architecture import COUPLINGS, VARIANTS, ArchitectureSpec
+from .metrics import HypothesisThresholds
 from .networks import parse_shape
 
 __all__ = [
@@ -35,6 +36,7 @@ __all__ = [
     "TargetsSection",
     "ArchitectureSection",
     "RunSection",
+    "HypothesisThresholds",
     "ExperimentConfig",
     "TARGET_SOURCES",
     "LEARNING_MODES",
@@ -116,11 +118,13 @@ class ExperimentConfig:
     targets: TargetsSection = TargetsSection()
     architecture: ArchitectureSection = ArchitectureSection()
     run: RunSection = RunSection()
+    hypotheses: HypothesisThresholds = HypothesisThresholds()
     #: where the config came from (for error messages; not written to TOML)
     source: str = field(default="config", compare=False)
 
 
-_SECTIONS = {"robot": RobotSection, "targets": TargetsSection, "architecture": ArchitectureSection, "run": RunSection}
+_SECTIONS = {"robot": RobotSection, "targets": TargetsSection, "architecture": ArchitectureSection, "run": RunSection,
+             "hypotheses": HypothesisThresholds}
 
 
 # ---------------------------------------------------------------------------- loading
@@ -427,6 +431,12 @@ def _validate(config: ExperimentConfig, label: str, text: str = "") -> None:
     for key in ("detail_every", "checkpoint_every"):
         if getattr(run, key) < 1:
             fail(f"run.{key}", f"must be at least 1, got {getattr(run, key)}")
+    h = config.hypotheses
+    for key in ("h1_nmi", "h2_boundary_f1", "h3_corr", "h3_spread"):
+        if not 0 <= getattr(h, key) <= 1:
+            fail(f"hypotheses.{key}", f"must be from 0 to 1, got {getattr(h, key)!r}")
+    if not 0 <= h.boundary_tolerance <= 1000:
+        fail("hypotheses.boundary_tolerance", f"must be an integer from 0 to 1000 (steps), got {h.boundary_tolerance}")
 
 
 def _size_message(text: str, key: str, joints: int, contexts: int) -> str:

@@ -419,6 +419,7 @@ def summarise(run: Run, created: str, wall: float) -> dict:
     first10 = float(col["fb_ratio_mean"][:10].mean())
     last10 = float(col["fb_ratio_mean"][-10:].mean())
     steps = run.epochs_done * run.targets.steps
+    hypotheses = _last_epoch_hypotheses(run)
     return {
         "experiment": run.config.experiment,
         "variant": run.config.architecture.variant,
@@ -435,10 +436,21 @@ def summarise(run: Run, created: str, wall: float) -> dict:
         "rp_mean": last["rp_mean"],
         "rp_std": last["rp_std"],
         "prediction_error": [last[f"pred_err_{i}"] for i in range(run.spec.n_modules)],
+        **hypotheses,
         "wall_seconds": round(wall, 3),
         "control_steps_per_second": round(steps / wall, 1) if wall > 0 else None,
         "created": created,
     }
+
+
+def _last_epoch_hypotheses(run: Run) -> dict:
+    """The hypothesis numbers (``imitation.metrics``) of the last epoch, from its detail file."""
+    import pyarrow.parquet as pq
+
+    from .metrics import detail_hypotheses
+
+    path = run.dir / "epochs" / f"epoch_{run.epochs_done - 1:05d}.parquet"
+    return detail_hypotheses(pq.read_table(path), run.spec.n_modules, run.config.hypotheses)
 
 
 @dataclass

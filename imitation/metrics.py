@@ -1,0 +1,197 @@
+"""The thesis' three hypotheses as numbers (SPEC §6), all permutation-free.
+
+Per step t of one epoch we have the winning module w_t = argmax_i λ_t^i, the movement
+(context) c_t, the responsibilities λ_t^i and the predictor's priors p_t^i.
+
+H1 — each module owns movements:
+    ``nmi_winner_context`` = I(W; C) / ((H(W) + H(C)) / 2), the normalised mutual
+    information between winner and context over steps (1: the winners partition the steps
+    exactly as the movements do, under any relabelling of modules; 0: independent, e.g. a
+    constant winner). ``purity`` = Σ_k max_c |{t: w_t = k, c_t = c}| / T, the share of
+    steps whose winner's majority movement is their own.
+H2 — λ transitions follow context transitions:
+    ``boundary_f1``: the steps where the winner changes matched one-to-one to the steps
+    where the context changes, within ±``tolerance`` steps (2 by default); F1 of precision
+    (matched / winner changes) and recall (matched / context changes).
+H3 — the predictor reflects the context:
+    ``rp_lambda_corr``: Pearson correlation of p_t^i with λ_t^i over all steps and modules;
+    ``rp_context_spread``: per module, the maximum over movements minus the minimum over
+    movements of its mean p, averaged over modules (0: p ignores the context).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "HypothesisThresholds",
+    "nmi",
+    "purity",
+    "change_points",
+    "boundary_f1",
+    "rp_lambda_corr",
+    "rp_context_spread",
+    "context_assignment",
+    "hypothesis_metrics",
+    "detail_hypotheses",
+]
+
+
+@dataclass(frozen=True)
+class HypothesisThresholds:
+    """When a hypothesis counts as holding (the config's ``[hypotheses]`` table)."""
+
+    h1_nmi: float = 0.8  # H1 holds when nmi_winner_context >= this
+    h2_boundary_f1: float = 0.8  # H2 holds when boundary_f1 >= this
+    h3_corr: float = 0.8  # H3 holds when rp_lambda_corr >= this ...
+    h3_spread: float = 0.3  # ... and rp_context_spread >= this
+    boundary_tolerance: int = 2  # steps within which a winner change matches a context change
+
+
+def _codes(labels) -> np.ndarray:
+    _, codes = np.unique(np.asarray(labels), return_inverse=True)
+    return codes.ravel()
+
+
+def _entropy(counts: np.ndarray) -> float:
+    p = counts[counts > 0] / counts.sum()
+    return float(-(p * np.log(p)).sum())
+
+
+def nmi(a, b) -> float:
+    """Normalised mutual information of two labelings (arithmetic-mean normalisation).
+
+    1 for identical partitions (any relabelling), 0 when either labeling is constant
+    while the other is not, or when they are independent.
+    """
+    a, b = _codes(a), _codes(b)
+    if a.size != b.size:
+        raise ValueError("labelings must have the same length")
+    if a.size == 0:
+        return float("nan")
+    joint = np.zeros((a.max() + 1, b.max() + 1))
+    np.add.at(joint, (a, b), 1.0)
+    ha, hb = _entropy(joint.sum(axis=1)), _entropy(joint.sum(axis=0))
+    if ha == 0.0 and hb == 0.0:
+        return 1.0
+    if ha == 0.0 or hb == 0.0:
+        return 0.0
+    pj = joint / joint.sum()
+    pa, pb = pj.sum(axis=1, keepdims=True), pj.sum(axis=0, keepdims=True)
+    nz = pj > 0
+    mi = float((pj[nz] * np.log(pj[nz] / (pa @ pb)[nz])).sum())
+    return float(np.clip(mi / ((ha + hb) / 2.0), 0.0, 1.0))
+
+
+def purity(winner, context) -> float:
+    """Share of steps whose winner's majority context is their own context."""
+    w, c = _codes(winner), _codes(context)
+    if w.size == 0:
+        return float("nan")
+    joint = np.zeros((w.max() + 1, c.max() + 1))
+    np.add.at(joint, (w, c), 1.0)
+    return float(joint.max(axis=1).sum() / w.size)
+
+
+def change_points(labels) -> np.ndarray:
+    """Steps t ≥ 1 where the label differs from the step before."""
+    x = np.asarray(labels)
+    return np.flatnonzero(x[1:] != x[:-1]) + 1
+
+
+def boundary_f1(winner, context, tolerance: int = 2) -> float:
+    """F1 of winner changes matched one-to-one to context changes within ±tolerance steps.
+
+    No context change and no winner change gives 1; one side empty, the other not, 0.
+    Matching is optimal (an assignment minimising the number of unmatched changes).
+    """
+    bw, bc = change_points(winner), change_points(context)
+    if bw.size == 0 and bc.size == 0:
+        return 1.0
+    if bw.size == 0 or bc.size == 0:
+        return 0.0
+    from scipy.optimize import linear_sum_assignment
+
+    dist = np.abs(bw[:, None] - bc[None, :])
+    cost = np.where(dist <= tolerance, dist / (tolerance + 1.0), 1e6)
+    rows, cols = linear_sum_assignment(cost)
+    matched = int((dist[rows, cols] <= tolerance).sum())
+    if matched == 0:
+        return 0.0
+    precision, recall = matched / bw.size, matched / bc.size
+    return 2 * precision * recall / (precision + recall)
+
+
+def rp_lambda_corr(p: np.ndarray, lam: np.ndarray) -> float:
+    """Pearson correlation of priors and responsibilities over steps × modules (NaN if constant)."""
+    x, y = np.asarray(p, dtype=float).ravel(), np.asarray(lam, dtype=float).ravel()
+    if x.size < 2 or np.ptp(x) == 0 or np.ptp(y) == 0:
+        return float("nan")
+    return float(np.corrcoef(x, y)[0, 1])
+
+
+def rp_context_spread(p: np.ndarray, context) -> float:
+    """Per module max − min over contexts of the mean prior, averaged over modules."""
+    p = np.asarray(p, dtype=float)
+    c = _codes(context)
+    means = np.stack([p[c == k].mean(axis=0) for k in range(c.max() + 1)])  # (contexts, modules)
+    return float((means.max(axis=0) - means.min(axis=0)).mean())
+
+
+def context_assignment(winner, context_labels) -> dict[str, int]:
+    """For each context (in order of first appearance), the module winning most of its steps."""
+    w = np.asarray(winner)
+    labels = [str(x) for x in np.asarray(context_labels)]
+    out: dict[str, int] = {}
+    for label in dict.fromkeys(labels):
+        mask = np.array([x == label for x in labels])
+        out[label] = int(np.bincount(w[mask]).argmax())
+    return out
+
+
+def hypothesis_metrics(
+    lam: np.ndarray,
+    p: np.ndarray,
+    context,
+    context_labels=None,
+    thresholds: HypothesisThresholds = HypothesisThresholds(),
+) -> dict:
+    """Every hypothesis number of one epoch, plus ``hypotheses`` {H1, H2, H3}.
+
+    ``lam`` and ``p`` are (steps, modules); ``context`` the movement per step (index or
+    label); ``context_labels`` (optional) names for the assignment.
+    """
+    lam = np.asarray(lam, dtype=float)
+    winner = lam.argmax(axis=1)
+    context = np.asarray(context)
+    labels = context if context_labels is None else np.asarray(context_labels)
+    values = {
+        "nmi_winner_context": nmi(winner, context),
+        "purity": purity(winner, context),
+        "boundary_f1": boundary_f1(winner, context, thresholds.boundary_tolerance),
+        "rp_lambda_corr": rp_lambda_corr(p, lam),
+        "rp_context_spread": rp_context_spread(p, context),
+        "context_assignment": context_assignment(winner, labels),
+    }
+    corr = values["rp_lambda_corr"]
+    values["hypotheses"] = {
+        "H1": {"value": values["nmi_winner_context"], "threshold": thresholds.h1_nmi,
+               "holds": bool(values["nmi_winner_context"] >= thresholds.h1_nmi)},
+        "H2": {"value": values["boundary_f1"], "threshold": thresholds.h2_boundary_f1,
+               "holds": bool(values["boundary_f1"] >= thresholds.h2_boundary_f1)},
+        "H3": {"value": {"rp_lambda_corr": corr, "rp_context_spread": values["rp_context_spread"]},
+               "threshold": {"rp_lambda_corr": thresholds.h3_corr, "rp_context_spread": thresholds.h3_spread},
+               "holds": bool(np.isfinite(corr) and corr >= thresholds.h3_corr
+                             and values["rp_context_spread"] >= thresholds.h3_spread)},
+    }
+    return values
+
+
+def detail_hypotheses(detail, n_modules: int, thresholds: HypothesisThresholds = HypothesisThresholds()) -> dict:
+    """``hypothesis_metrics`` of one epoch's detail table (pandas or pyarrow; ``DETAIL_DOC``)."""
+    table = detail.to_pandas() if hasattr(detail, "to_pandas") else detail
+    lam = np.stack([table[f"m{i}_lambda"].to_numpy() for i in range(n_modules)], axis=1)
+    p = np.stack([table[f"m{i}_p"].to_numpy() for i in range(n_modules)], axis=1)
+    return hypothesis_metrics(lam, p, table["context"].to_numpy(), table["context_label"].to_numpy(), thresholds)
