@@ -45,6 +45,136 @@ def main() -> None:
     """
 
 
+@main.command()
+@click.argument("raw", type=click.Path(path_type=Path))
+@click.option("--out", "out_dir", type=click.Path(path_type=Path), default=Path("data/processed"), show_default=True,
+              help="Folder for NAME.markers.parquet, NAME.ingest.json and NAME.ingest.rrd.")
+@click.option("--name", default=None, help="Output name  [default: the raw file's stem]")
+@click.option("--max-gap", type=float, default=1.0, show_default=True, metavar="SECONDS",
+              help="Fill gaps up to this long; longer gaps stay missing and are reported.")
+@click.option("--unlabelled", default=None, metavar="REGEX",
+              help=r"Names of unidentified trajectories (fragments to relabel)  [default: ^New \d+$, QTM's]")
+@click.option("--no-rrd", is_flag=True, help="Do not write the Rerun recording.")
+def ingest(raw: Path, out_dir: Path, name: str | None, max_gap: float, unlabelled: str | None, no_rrd: bool) -> None:
+    """Read a capture (QTM TSV or C3D), relabel fragments, fill gaps.
+
+    RAW is a Qualisys QTM TSV 3D export (.tsv) or a C3D file (.c3d). Fragments of lost
+    markers that reappear under a new name ("New 0012") are put back on their marker;
+    gaps up to --max-gap are filled (spline for short ones, other markers for longer
+    ones). Writes OUT/NAME.markers.parquet (mm), OUT/NAME.ingest.json (every gap, merge
+    and what is still missing) and OUT/NAME.ingest.rrd (open with `rerun`).
+    """
+    from mocap.cleaning import DEFAULT_UNLABELLED
+    from mocap.ingest import ingest as run_ingest
+
+    result = run_ingest(raw, out_dir, name, max_gap=max_gap, unlabelled=unlabelled or DEFAULT_UNLABELLED, rrd=not no_rrd)
+    _echo_summary(result.summary_lines())
+
+
+@main.command()
+@click.argument("what", metavar="WHAT", type=click.Choice(["ymca"]))
+@click.option("--out", "out_dir", type=click.Path(path_type=Path), default=Path("data/raw"), show_default=True,
+              help="Folder for ymca.tsv and ymca.truth.parquet.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Seed of the noise, gaps and sway; the same seed gives the same bytes.")
+def synth(what: str, out_dir: Path, seed: int) -> None:
+    """Generate a synthetic capture with its ground truth (WHAT: ymca).
+
+    A kinematic skeleton dances Y-M-C-A with the arms (1 s still lead-in, then 7.2 s =
+    144 steps at 20 Hz); 14 markers at 200 Hz in mm with ~1 mm noise, occlusion gaps and
+    lost markers that come back as "New NNNN" trajectories; the letters are EVENT lines.
+    Writes OUT/ymca.tsv (QTM TSV, the input of `dance ingest`) and OUT/ymca.truth.parquet
+    (true marker positions, joint angles in radians under the robot's joint names, and
+    the letter per frame).
+    """
+    from mocap.synth import write_ymca
+
+    tsv, truth = write_ymca(out_dir, seed=seed)
+    _echo_summary([f"wrote {tsv} ({tsv.stat().st_size / 1e3:.0f} kB) and {truth} ({truth.stat().st_size / 1e3:.0f} kB)"])
+
+
+@main.command()
+@click.argument("target", required=False, metavar="[NAME|MARKERS.parquet]")
+@click.option("--spec", default=None, metavar="SPEC.toml",
+              help="Angle spec file, or a shipped spec's name (proreflex14, plugin-gait)  "
+                   "[default: the shipped spec whose markers the recording has]")
+@click.option("--rate", type=float, default=20.0, show_default=True, metavar="HZ",
+              help="Target rate (the robot's control rate).")
+@click.option("--lowpass", type=float, default=None, metavar="HZ",
+              help="Zero-lag 4th-order Butterworth low-pass at this cut-off before resampling  [default: none]")
+@click.option("--decimate", type=click.Choice(["poly", "naive"]), default="poly", show_default=True,
+              help="poly: anti-aliased zero-phase resampling; naive: keep every k-th sample (thesis, for comparison).")
+@click.option("--clip/--no-clip", default=True, show_default=True,
+              help="Limit the written angles to the robot's joint ranges (counted in the report either way).")
+@click.option("--out", "out_dir", type=click.Path(path_type=Path), default=None,
+              help="Output folder  [default: the markers file's folder]")
+@click.option("--no-rrd", is_flag=True, help="Do not write the Rerun recording.")
+def angles(target: str | None, spec: str | None, rate: float, lowpass: float | None, decimate: str, clip: bool,
+           out_dir: Path | None, no_rrd: bool) -> None:
+    """Turn markers into robot joint angles at the control rate.
+
+    TARGET is a recording NAME (data/processed/NAME.markers.parquet, from `dance ingest`)
+    or a markers Parquet file. Without TARGET, converts every recording in data/processed
+    whose angles are missing or older than its markers. Writes NAME.angles.csv (time,
+    step, one column per robot joint in radians, context), NAME.angles.json (spec, rates,
+    filter, ranges, gaps) and NAME.angles.rrd (open with `rerun`).
+    """
+    from mocap.angles import angles_command
+
+    _echo_summary(angles_command(target, out_dir=out_dir, spec=spec, rate=rate, lowpass=lowpass,
+                                 decimate=decimate, rrd=not no_rrd, clip=clip))
+
+
+@main.command("robot")
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), default=Path("robot.rrd"), show_default=True,
+              help="The Rerun recording to write.")
+@click.option("--speed", type=float, default=2.0, show_default=True, metavar="RAD/S",
+              help="Commanded joint speed of the sweeps.")
+def robot(out: Path, speed: float) -> None:
+    """Sweep each robot joint through its range in turn (a visual check of axes and limits).
+
+    Each of the 20 joints alone is driven by velocity commands in the simulation: up to
+    its upper limit, down to its lower limit, back to 0, then held at zero command (gravity
+    sags it). The recording shows the simulated robot, the commanded posture as a
+    translucent ghost, the hinge axis, the joint's meaning and its angle against its
+    limits. Open it with `rerun OUT`.
+    """
+    from sim.draw import record_joint_sweeps
+
+    summary = record_joint_sweeps(out, speed=speed)
+    _echo_summary([f"wrote {out} ({summary['steps']} steps: {len(summary['joints'])} joints swept at {speed:g} rad/s)"])
+
+
+@main.command()
+@click.argument("experiment", required=False, metavar="EXPERIMENT|CONFIG.toml")
+@click.option("--epochs", type=click.IntRange(min=1), default=None, help="Epochs to train  [default: the config's]")
+@click.option("--seed", type=click.IntRange(min=0), default=None, help="Seed of the initial weights  [default: the config's]")
+@click.option("--out", type=click.Path(path_type=Path), default=None, metavar="RUN_DIR",
+              help="Run directory (must not exist or be empty)  [default: runs/EXPERIMENT-SEED-TIME]")
+@click.option("--resume", "resume_dir", type=click.Path(path_type=Path), default=None, metavar="RUN_DIR",
+              help="Continue a killed run from its checkpoint (gives the same result as an uninterrupted run).")
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
+              help="Override a config value by its dotted key, e.g. --set architecture.learning_rate=0.05 (repeatable).")
+@click.option("--detail-every", type=click.IntRange(min=1), default=None, metavar="N",
+              help="Write per-step detail (epochs/epoch_NNNNN.parquet) for epoch 0, every N-th and the last.")
+@click.option("--no-rrd", is_flag=True, help="Do not write recording.rrd.")
+def train(experiment: str | None, epochs: int | None, seed: int | None, out: Path | None, resume_dir: Path | None,
+          sets: tuple[str, ...], detail_every: int | None, no_rrd: bool) -> None:
+    """Learn to imitate with multiple paired inverse/forward models.
+
+    EXPERIMENT is a shipped experiment (ks, cheerleader, ymca, and the exact 2006
+    settings ks-thesis, cheerleader-thesis, ymca-thesis) or a CONFIG.toml. The robot
+    imitates the target sequence epoch after epoch, learning online; a progress bar shows
+    the tracking error. Writes RUN_DIR/config.toml, checkpoint.npz, metrics.csv,
+    epochs/*.parquet, recording.rrd (open with `rerun`) and summary.json.
+    """
+    from imitation.trainer import train_command
+
+    result = train_command(experiment, epochs=epochs, seed=seed, out=out, resume_dir=resume_dir, sets=sets,
+                           detail_every=detail_every, no_rrd=no_rrd)
+    _echo_summary(result.summary_lines())
+
+
 def _echo_summary(lines: list[str]) -> None:
     for line in lines:
         click.echo(line)
