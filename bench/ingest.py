@@ -1,7 +1,7 @@
 """Benchmark: `dance ingest` (+ `dance angles`) of a 1-hour capture against pandas.read_csv.
 
 Generates a 1-hour, 14-marker, 200 Hz QTM TSV (720,000 frames) — the synthetic YMCA dance
-repeated with fresh noise, an occlusion gap per marker every ~10 s and a lost marker
+played forwards and backwards in turn with fresh noise, an occlusion gap per marker every ~10 s and a lost marker
 reappearing as a ``New NNNN`` fragment every ~3 minutes — then, in this one process:
 
 * times ``pandas.read_csv`` of the file (the baseline: just parsing the numbers);
@@ -44,9 +44,10 @@ def make_capture(path: Path, minutes: float, seed: int = 0) -> dict:
     one = np.stack([truth[[f"{n} X", f"{n} Y", f"{n} Z"]].to_numpy() for n in names], axis=1)
     freq = 200.0
     n = int(round(minutes * 60 * freq))
-    reps = int(np.ceil(n / len(one)))
+    reps = int(np.ceil(n / (2 * len(one))))
     rng = np.random.default_rng(seed)
-    pos = np.tile(one, (reps, 1, 1))[:n].copy()
+    # the dance forwards then backwards, again and again: continuous at every joint
+    pos = np.tile(np.concatenate([one, one[::-1]]), (reps, 1, 1))[:n].copy()
     pos += rng.normal(0.0, 1.0, pos.shape)
     # an occlusion gap per marker every ~10 s, 20-200 ms long
     n_gaps = 0

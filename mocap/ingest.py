@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import re
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -41,7 +42,7 @@ STATUS_COLORS: dict[Status, tuple[int, int, int, int]] = {
 
 #: Recordings longer than this many frames are drawn at a stride in the .rrd (the data
 #: files always keep every frame); filled and relabelled samples are always drawn.
-RRD_MAX_FRAMES = 36_000
+RRD_MAX_FRAMES = 24_000
 
 
 @dataclass
@@ -111,9 +112,13 @@ def ingest(
             "rrd": f"{name}.ingest.rrd" if rrd else None,
         }
         markers_tmp = out.path(f"{name}.markers.parquet")
-        write_markers(filled, markers_tmp)
-        if rrd:
-            report["rrd_stride"] = log_markers_rrd(filled, out.path(f"{name}.ingest.rrd"), title=name)
+        if rrd:  # the recording is made in a second thread while the Parquet is encoded
+            with ThreadPoolExecutor(max_workers=1) as pool:
+                stride = pool.submit(log_markers_rrd, filled, out.path(f"{name}.ingest.rrd"), title=name)
+                write_markers(filled, markers_tmp)
+                report["rrd_stride"] = stride.result()
+        else:
+            write_markers(filled, markers_tmp)
         out.write_json(f"{name}.ingest.json", report)
     out_dir = Path(out_dir)
     return IngestResult(

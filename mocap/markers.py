@@ -201,25 +201,24 @@ def _column_names(names: list[str]) -> list[str]:
     return [f"{n} {a}" for n in names for a in AXES]
 
 
+#: Rows per Parquet row group: bounds the writer's memory and keeps each block's
+#: transpose (frames × markers × 3 → columns) in cache.
+ROW_GROUP = 65_536
+
+
 def write_markers(table: MarkerTable, path: str | os.PathLike) -> None:
     """Write ``table`` as Parquet: ``frame``, ``time``, then ``<name> X/Y/Z`` in mm.
 
     Writes ``path`` directly; wrap it in ``OutputSet`` (or pass a temp path) for an atomic
-    write. Status codes go in a compact uint8 column block (``<name> status``) so that a
-    later stage can tell raw from filled samples.
+    write. Status codes follow as one uint8 column per marker (``<name> status``) so that
+    a later stage can tell recorded from filled samples. Written a row group at a time,
+    so memory beyond the table itself stays small.
     """
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    arrays = [pa.array(table.frames), pa.array(table.time)]
-    fields = ["frame", "time"]
-    for m, name in enumerate(table.names):
-        for a, axis in enumerate(AXES):
-            arrays.append(pa.array(np.ascontiguousarray(table.positions[:, m, a])))
-            fields.append(f"{name} {axis}")
-    for m, name in enumerate(table.names):
-        arrays.append(pa.array(np.ascontiguousarray(table.status[:, m])))
-        fields.append(f"{name} status")
+    fields = ["frame", "time", *_column_names(table.names), *(f"{n} status" for n in table.names)]
+    types = [pa.int64(), pa.float64()] + [pa.float64()] * (3 * table.n_markers) + [pa.uint8()] * table.n_markers
     meta = {
         "frequency_hz": table.frequency,
         "first_frame": table.first_frame,
@@ -230,10 +229,18 @@ def write_markers(table: MarkerTable, path: str | os.PathLike) -> None:
         "source": table.source,
         "format": table.format,
     }
-    schema = pa.schema([pa.field(f, arr.type) for f, arr in zip(fields, arrays)]).with_metadata(
+    schema = pa.schema([pa.field(f, t) for f, t in zip(fields, types)]).with_metadata(
         {_META_KEY: json.dumps(meta, sort_keys=True).encode()}
     )
-    pq.write_table(pa.Table.from_arrays(arrays, schema=schema), path, compression="zstd")
+    frames, times = table.frames, table.time
+    with pq.ParquetWriter(path, schema, compression="zstd") as writer:
+        for lo in range(0, max(table.n_frames, 1), ROW_GROUP):
+            hi = min(lo + ROW_GROUP, table.n_frames)
+            xyz = np.ascontiguousarray(table.positions[lo:hi].reshape(hi - lo, -1).T)  # (3M, rows)
+            status = np.ascontiguousarray(table.status[lo:hi].T)  # (M, rows)
+            arrays = [pa.array(frames[lo:hi]), pa.array(times[lo:hi])]
+            arrays += [pa.array(col) for col in xyz] + [pa.array(col) for col in status]
+            writer.write_table(pa.Table.from_arrays(arrays, schema=schema))
 
 
 def read_markers(path: str | os.PathLike) -> MarkerTable:
