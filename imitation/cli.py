@@ -42,6 +42,11 @@ def main() -> None:
       dance ingest RAW            read QTM TSV / C3D, relabel, fill gaps -> data/processed/
       dance angles [NAME]         markers -> robot joint angles at 20 Hz
       dance train EXPERIMENT      learn to imitate with multiple paired models -> runs/
+      dance analyze RUN_DIR       the thesis' figures and the hypotheses as numbers
+      dance run RUN_DIR           action generation (learning off), optionally reordered
+      dance video RUN_DIR         demonstrator and imitator side by side as MP4
+      dance compare EXPERIMENT    variants x seeds, with a report
+      dance robot                 sweep every robot joint (a check of axes and limits)
     """
 
 
@@ -173,6 +178,75 @@ def train(experiment: str | None, epochs: int | None, seed: int | None, out: Pat
     result = train_command(experiment, epochs=epochs, seed=seed, out=out, resume_dir=resume_dir, sets=sets,
                            detail_every=detail_every, no_rrd=no_rrd)
     _echo_summary(result.summary_lines())
+
+
+@main.command()
+@click.argument("run_dir", metavar="RUN_DIR", type=click.Path(path_type=Path))
+@click.option("--epoch", default="last", show_default=True, metavar="N|last|eval",
+              help="The epoch of the per-epoch figures: a detail epoch of training, or eval (`dance run`'s).")
+@click.option("--format", "fmt", type=click.Choice(["png", "pdf"]), default="png", show_default=True,
+              help="Image format of the figures.")
+@click.option("--transient", type=click.IntRange(min=0), default=10, show_default=True, metavar="STEPS",
+              help="Steps at the start of the epoch left out of the attractor plots.")
+def analyze(run_dir: Path, epoch: str, fmt: str, transient: int) -> None:
+    """Draw the thesis' figures of a run and print its hypotheses.
+
+    Writes RUN_DIR/figures/: training (the whole run against epoch), epoch_E (prediction
+    errors, λ and p per module, feedback ratio, λ over the movements), tracking_E
+    (desired vs reached angles), tracking_lambda_E (the same over the winning module) and
+    attractors_E_moduleK (hidden-node pairs), plus figures.json. Prints H1-H3 (value,
+    threshold, holds) from summary.json and, when present, eval.json.
+    """
+    from imitation.analysis import analyze as run_analysis
+
+    _echo_summary(run_analysis(run_dir, epoch, fmt, transient).summary_lines())
+
+
+@main.command("run")
+@click.argument("run_dir", metavar="RUN_DIR", type=click.Path(path_type=Path))
+@click.option("--epochs", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Evaluation epochs (without learning every epoch is the same; more only checks that).")
+@click.option("--shuffle-movements", is_flag=True,
+              help="Put the target's movements in another order (a recognition test); see --seed.")
+@click.option("--seed", type=click.IntRange(min=0), default=None,
+              help="Seed of the movement order with --shuffle-movements  [default: 0]")
+@click.option("--no-rrd", is_flag=True, help="Do not write eval.rrd.")
+def run_command(run_dir: Path, epochs: int, shuffle_movements: bool, seed: int | None, no_rrd: bool) -> None:
+    """Action generation: the trained run imitates with learning off.
+
+    Loads RUN_DIR's latest weights and runs the target with no weight change. With
+    --shuffle-movements the movements (context segments) come in another order, each
+    with its own context, starting from the pose where the first of them began; a
+    movement is recognised when the module that wins it is the one winning it in the
+    trained order. Writes RUN_DIR/eval.json (metrics and hypotheses as in summary.json,
+    movement order, recognition), eval/epoch_eval.parquet and eval.rrd (open with `rerun`).
+    """
+    from imitation.evaluate import evaluate
+
+    _echo_summary(evaluate(run_dir, epochs=epochs, shuffle=shuffle_movements, seed=seed, rrd=not no_rrd).summary_lines())
+
+
+@main.command()
+@click.argument("run_dir", metavar="RUN_DIR", type=click.Path(path_type=Path))
+@click.option("--epoch", default="last", show_default=True, metavar="last|N|eval",
+              help="Which epoch: the last detail epoch of training, another one, or eval (`dance run`'s).")
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), default=None, metavar="FILE.mp4",
+              help="The video to write  [default: RUN_DIR/video_<epoch>.mp4]")
+@click.option("--size", default="960x540", show_default=True, metavar="WxH", help="Frame size in pixels (even).")
+def video(run_dir: Path, epoch: str, out: Path | None, size: str) -> None:
+    """Render the demonstrator and the imitator side by side as an MP4.
+
+    One frame per control step at 20 fps (real time): left the target replayed on the
+    robot, right the imitator tinted by the winning module with the target as a ghost,
+    below λ of every module over the movements. Rendered off-screen by MuJoCo (EGL, or
+    OSMesa where EGL is missing; MUJOCO_GL=osmesa forces it), encoded as H.264.
+    """
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported
+    from imitation.video import video_command
+
+    _echo_summary(video_command(run_dir, epoch, out, size).summary_lines())
 
 
 def _echo_summary(lines: list[str]) -> None:

@@ -29,14 +29,18 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["MODULE_COLORS", "module_color", "write_recording"]
+__all__ = ["MODULE_COLORS", "DEMONSTRATOR_RGBA", "DEMONSTRATOR_OFFSET", "module_color", "style_step_series",
+           "log_epoch_steps", "write_recording"]
 
 #: The thesis' module colours (blue, red, magenta, green), then more distinct ones.
 MODULE_COLORS = (
     (31, 119, 180), (214, 39, 40), (200, 50, 200), (44, 160, 44),
     (255, 127, 14), (140, 86, 75), (23, 190, 207), (188, 189, 34),
 )
-_DEMONSTRATOR_OFFSET = (0.0, 1.1, 0.0)  # beside the imitator (y is the robot's left)
+DEMONSTRATOR_OFFSET = (0.0, 1.1, 0.0)  # beside the imitator (y is the robot's left)
+#: translucent neutral grey: the demonstrator must not look like any module's colour
+DEMONSTRATOR_RGBA = (150, 150, 150, 110)
+_GREY = (90, 90, 90)
 
 
 def module_color(i: int) -> tuple[int, int, int]:
@@ -100,13 +104,60 @@ def _series(rec, entity: str, timeline: str, index: np.ndarray, values: np.ndarr
     _send(rec, entity, timeline, index, values)
 
 
+def style_step_series(rec, n_modules: int, joints) -> None:
+    """Names and colours (static) of the ``step/...`` series that ``log_epoch_steps`` sends."""
+    mods = [f"module {i}" for i in range(n_modules)]
+    colors = [module_color(i) for i in range(n_modules)]
+    for entity in ("step/lambda", "step/p", "step/prediction_error"):
+        _style(rec, entity, mods, colors)
+    _style(rec, "step/fb_ratio", ["|u_fb|/|u|"], [_GREY])
+    _style(rec, "step/context", ["context"], [_GREY])
+    for j in joints:
+        _style(rec, f"step/angles/{j}", ["desired", "actual"], [(80, 150, 255), (40, 40, 40)])
+
+
+def log_epoch_steps(rec, table, n: int, joints, step: np.ndarray, imitator, demonstrator) -> None:
+    """Log one epoch's detail table (``trainer.DETAIL_DOC``) on the ``step`` timeline.
+
+    The series ``step/lambda|p|prediction_error`` (per module), ``step/fb_ratio``,
+    ``step/context``, ``step/angles/<joint>`` (desired, actual in degrees) and the two
+    robots (``sim.draw.RobotDrawing``; the imitator coloured by the winning module).
+    """
+
+    def cols(names: list[str]) -> np.ndarray:
+        return np.stack([table.column(c).to_numpy() for c in names], axis=1)
+
+    palette = np.array([(*module_color(i), 255) for i in range(n)], dtype=np.uint8)
+    _send(rec, "step/lambda", "step", step, cols([f"m{i}_lambda" for i in range(n)]))
+    _send(rec, "step/p", "step", step, cols([f"m{i}_p" for i in range(n)]))
+    _send(rec, "step/prediction_error", "step", step, cols([f"m{i}_pred_err" for i in range(n)]))
+    _send(rec, "step/fb_ratio", "step", step, cols(["fb_ratio"]))
+    _send(rec, "step/context", "step", step, cols(["context"]))
+    desired = cols([f"desired_{j}" for j in joints])
+    actual = cols([f"actual_{j}" for j in joints])
+    for k, j in enumerate(joints):
+        _send(rec, f"step/angles/{j}", "step", step, np.degrees(np.stack([desired[:, k], actual[:, k]], 1)))
+    imitator.log_poses(rec, "step", step, actual, joints)
+    imitator.log_colors(rec, "step", step, palette[table.column("winner").to_numpy()])
+    demonstrator.log_poses(rec, "step", step, desired, joints)
+
+
+def robot_drawings(rec, fixed):
+    """The imitator (colours logged per step) and the translucent demonstrator beside it."""
+    from sim.draw import RobotDrawing
+
+    imitator = RobotDrawing("robot/imitator", fixed=fixed)
+    demonstrator = RobotDrawing("robot/demonstrator", DEMONSTRATOR_RGBA, offset=DEMONSTRATOR_OFFSET, fixed=fixed)
+    imitator.log_geometry(rec, static_colors=False)
+    demonstrator.log_geometry(rec)
+    return imitator, demonstrator
+
+
 def write_recording(run) -> Path:
     """Write ``run.dir/recording.rrd`` (atomically) for a ``trainer.Run``; returns its path."""
     import pyarrow.parquet as pq
-    import rerun as rr
 
-    from mocap.files import OutputSet
-    from sim.draw import DEMONSTRATOR_RGBA, RobotDrawing
+    from mocap.files import OutputSet, close_rrd, open_rrd
 
     from .trainer import detail_epochs, metric_columns
 
@@ -118,11 +169,11 @@ def write_recording(run) -> Path:
     epochs = np.arange(run.epochs_done, dtype=np.int64)
     mods = [f"module {i}" for i in range(n)]
     colors = [module_color(i) for i in range(n)]
-    grey, dark = (90, 90, 90), (160, 160, 160)
+    grey, dark = _GREY, (160, 160, 160)
 
     with OutputSet(run.dir) as out:
-        rec = rr.RecordingStream("dance_train", recording_id=f"{run.config.experiment}-{run.config.run.seed}")
-        rec.save(out.path("recording.rrd"), default_blueprint=_blueprint(joints))
+        rec = open_rrd(out.path("recording.rrd"), _blueprint(joints), application_id="dance_train",
+                       recording_id=f"{run.config.experiment}-{run.config.run.seed}")
         _series(rec, "epoch/prediction_error", "epoch", epochs, np.stack([col[f"pred_err_{i}"] for i in range(n)], 1), mods, colors)
         _series(rec, "epoch/prediction_error_lambda", "epoch", epochs,
                 np.stack([col[f"pred_err_lambda_{i}"] for i in range(n)], 1), mods, colors)
@@ -134,43 +185,15 @@ def write_recording(run) -> Path:
         _series(rec, "epoch/tracking_mae_deg", "epoch", epochs, col["tracking_mae_deg"], ["tracking error"], [grey])
         _series(rec, "epoch/rp", "epoch", epochs, np.stack([col["rp_mean"], col["rp_std"]], 1), ["mean p", "s.d. p"], [grey, dark])
 
-        imitator = RobotDrawing("robot/imitator", fixed=run.config.robot.fixed)
-        demonstrator = RobotDrawing("robot/demonstrator", DEMONSTRATOR_RGBA, offset=_DEMONSTRATOR_OFFSET,
-                                    fixed=run.config.robot.fixed)
-        imitator.log_geometry(rec, static_colors=False)
-        demonstrator.log_geometry(rec)
-        steps_per_epoch = run.targets.steps
-        palette = np.array([(*module_color(i), 255) for i in range(n)], dtype=np.uint8)
-        _style(rec, "step/lambda", mods, colors)
-        _style(rec, "step/p", mods, colors)
-        _style(rec, "step/prediction_error", mods, colors)
-        _style(rec, "step/fb_ratio", ["|u_fb|/|u|"], [grey])
-        _style(rec, "step/context", ["context"], [grey])
-        for j in joints:
-            _style(rec, f"step/angles/{j}", ["desired", "actual"], [(80, 150, 255), (40, 40, 40)])
+        imitator, demonstrator = robot_drawings(rec, run.config.robot.fixed)
+        style_step_series(rec, n, joints)
         wanted = ["step", "winner", "fb_ratio", "context", *(f"m{i}_{c}" for i in range(n) for c in ("lambda", "p", "pred_err")),
                   *(f"{c}_{j}" for c in ("desired", "actual") for j in joints)]
         for epoch in detail_epochs(run.config.run.epochs, run.config.run.detail_every):
             if epoch >= run.epochs_done:
                 continue
             table = pq.read_table(run.dir / "epochs" / f"epoch_{epoch:05d}.parquet", columns=wanted)
-
-            def cols(names: list[str]) -> np.ndarray:
-                return np.stack([table.column(c).to_numpy() for c in names], axis=1)
-
-            step = epoch * steps_per_epoch + table.column("step").to_numpy().astype(np.int64)
-            _send(rec, "step/lambda", "step", step, cols([f"m{i}_lambda" for i in range(n)]))
-            _send(rec, "step/p", "step", step, cols([f"m{i}_p" for i in range(n)]))
-            _send(rec, "step/prediction_error", "step", step, cols([f"m{i}_pred_err" for i in range(n)]))
-            _send(rec, "step/fb_ratio", "step", step, cols(["fb_ratio"]))
-            _send(rec, "step/context", "step", step, cols(["context"]))
-            desired = cols([f"desired_{j}" for j in joints])
-            actual = cols([f"actual_{j}" for j in joints])
-            for k, j in enumerate(joints):
-                _send(rec, f"step/angles/{j}", "step", step, np.degrees(np.stack([desired[:, k], actual[:, k]], 1)))
-            imitator.log_poses(rec, "step", step, actual, joints)
-            imitator.log_colors(rec, "step", step, palette[table.column("winner").to_numpy()])
-            demonstrator.log_poses(rec, "step", step, desired, joints)
-        rec.flush()
-        rec.disconnect()
+            step = epoch * run.targets.steps + table.column("step").to_numpy().astype(np.int64)
+            log_epoch_steps(rec, table, n, joints, step, imitator, demonstrator)
+        close_rrd(rec)
     return run.dir / "recording.rrd"

@@ -1,0 +1,637 @@
+"""The thesis' chapter-7 figures of a run directory, and its hypotheses as a table.
+
+``dance analyze RUN_DIR`` reads only the run's files (``metrics.csv``, the detail
+Parquet files ``epochs/epoch_NNNNN.parquet`` or ``eval/epoch_eval.parquet``,
+``summary.json`` and ``eval.json``) and writes ``RUN_DIR/figures/``, in the thesis' order
+(§7.1):
+
+1. ``training.<fmt>``  the whole run against epoch (figure 7.1): one panel per module with
+   its summed prediction error (dashed) and the error × λ (solid, the error while in
+   charge); Σ|u_fb|; mean ± s.d. of the feedback ratio |u_fb|/|u|; transitions of the
+   winning module; the summed absolute error Σ|x' − x|.  n + 4 panels.
+2. ``epoch_<E>.<fmt>``  one epoch against step (figure 7.2): per module its prediction
+   error, then its λ with the predictor's prior p; the feedback ratio; every λ superposed
+   over the movements (context) as grey bands.  2n + 2 panels.
+3. ``tracking_<E>.<fmt>``  desired vs reached angle of each joint in degrees (figure 7.3).
+   One panel per joint.
+4. ``tracking_lambda_<E>.<fmt>``  the same over a background in the pale colour of the
+   winning module (figure 7.10).  One panel per joint.
+5. ``attractors_<E>_module<K>.<fmt>``  hidden-node activity of module K's forward and
+   inverse model, adjacent nodes against each other (1–2, 2–3, …), over the whole epoch and
+   only where λ^K > 0.1, the first ``transient`` steps (default 10 = 0.5 s) left out
+   (figures 7.11/7.12, after Ito & Tani).  2·(H_fwd − 1) + 2·(H_inv − 1) panels.
+
+Every figure uses the same colour for a module (``imitation.recording.MODULE_COLORS``, also
+used by the recordings and the video). Figures are built by functions that return
+``matplotlib.figure.Figure`` objects (Agg canvas, no pyplot state) and saved by
+``save_figures``; ``figures/figures.json`` lists what was written.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from mocap.files import InputError, OutputSet
+
+from .recording import module_color
+
+__all__ = [
+    "TRANSIENT_STEPS",
+    "LAMBDA_ON",
+    "FORMATS",
+    "EpochDetail",
+    "module_rgb",
+    "pale",
+    "detail_files",
+    "resolve_epoch",
+    "read_detail",
+    "training_figure",
+    "epoch_figure",
+    "tracking_figure",
+    "attractor_figure",
+    "run_figures",
+    "save_figures",
+    "hypothesis_table",
+    "AnalysisResult",
+    "analyze",
+]
+
+#: Steps at the start of an epoch left out of the attractor plots (the networks' memories
+#: start cleared, so the first steps are a transient; 10 steps = 0.5 s).
+TRANSIENT_STEPS = 10
+#: The attractor plots' filter: a module counts as contributing where its λ exceeds this.
+LAMBDA_ON = 0.1
+FORMATS = ("png", "pdf")
+DPI = 110
+STEP_LABEL = "control step t (20 per second)"
+DESIRED_STYLE = dict(color="0.45", linestyle="--", linewidth=1.8, label="desired θ'")
+ACTUAL_STYLE = dict(color="black", linestyle="-", linewidth=1.2, label="reached θ")
+
+
+# ------------------------------------------------------------------------------ colours
+
+
+def module_rgb(i: int) -> tuple[float, float, float]:
+    """Module i's colour as matplotlib RGB (the project's one module palette)."""
+    return tuple(c / 255.0 for c in module_color(i))  # type: ignore[return-value]
+
+
+def pale(rgb: tuple[float, float, float], amount: float = 0.72) -> tuple[float, float, float]:
+    """The colour mixed with white (``amount`` of white): the thesis' pale background."""
+    return tuple(c + (1.0 - c) * amount for c in rgb)  # type: ignore[return-value]
+
+
+def _context_grey(k: int, n: int) -> str:
+    """Shade of grey of context k of n (light to darker, always behind the lines)."""
+    return str(round(0.95 - 0.15 * (k / max(n - 1, 1)), 3))
+
+
+# --------------------------------------------------------------------------- the files
+
+
+def detail_files(run_dir: Path) -> dict[int, Path]:
+    """The training epochs with a detail file, epoch → path."""
+    out = {}
+    for path in sorted((run_dir / "epochs").glob("epoch_*.parquet")):
+        stem = path.stem.removeprefix("epoch_")
+        if stem.isdigit():
+            out[int(stem)] = path
+    return out
+
+
+def _check_run_dir(run_dir: Path) -> None:
+    if not run_dir.is_dir() or not (run_dir / "config.toml").exists():
+        raise InputError(run_dir, "not a run directory (no config.toml; make one with `dance train`)")
+
+
+def resolve_epoch(run_dir: str | Path, epoch: str | int | None = "last") -> tuple[str, Path]:
+    """(name, path) of the detail file for ``epoch``: a number, ``last`` or ``eval``.
+
+    ``eval`` is the action-generation epoch of ``dance run`` (``eval/epoch_eval.parquet``).
+    A missing one raises ``InputError`` listing those available.
+    """
+    run_dir = Path(run_dir)
+    _check_run_dir(run_dir)
+    files = detail_files(run_dir)
+    available = ", ".join(str(e) for e in files) or "none"
+    evaluated = run_dir / "eval" / "epoch_eval.parquet"
+    text = "last" if epoch is None else str(epoch).strip().lower()
+    if text == "eval":
+        if not evaluated.exists():
+            raise InputError(evaluated, "no action-generation epoch yet (run `dance run RUN_DIR` first)")
+        return "eval", evaluated
+    if text == "last":
+        if not files:
+            raise InputError(run_dir / "epochs", "no detail epochs in this run directory")
+        last = max(files)
+        return str(last), files[last]
+    if not text.isdigit():
+        raise InputError("--epoch", f"must be an epoch number, 'last' or 'eval', got {epoch!r}")
+    number = int(text)
+    if number not in files:
+        raise InputError(run_dir / "epochs" / f"epoch_{number:05d}.parquet",
+                         f"no detail file for epoch {number}; epochs with detail: {available}"
+                         + (", eval" if evaluated.exists() else "")
+                         + " (train with --detail-every N for more)")
+    return str(number), files[number]
+
+
+@dataclass(frozen=True)
+class EpochDetail:
+    """One epoch's per-step detail (``trainer.DETAIL_DOC``), parsed once for the figures."""
+
+    name: str  # the epoch number, or "eval"
+    table: "object"  # pandas.DataFrame
+    n_modules: int
+    joints: tuple[str, ...]
+    labels: tuple[str, ...]  # movements in order of first appearance
+
+    @property
+    def steps(self) -> int:
+        return len(self.table)
+
+    @property
+    def step(self) -> np.ndarray:
+        return self.table["step"].to_numpy()
+
+    def per_module(self, column: str) -> np.ndarray:
+        """(T, n) of ``m<i>_<column>``."""
+        return np.stack([self.table[f"m{i}_{column}"].to_numpy(dtype=float) for i in range(self.n_modules)], axis=1)
+
+    @property
+    def lam(self) -> np.ndarray:
+        return self.per_module("lambda")
+
+    @property
+    def winner(self) -> np.ndarray:
+        return self.table["winner"].to_numpy()
+
+    @property
+    def context(self) -> np.ndarray:
+        return self.table["context"].to_numpy()
+
+    def angles(self, kind: str) -> np.ndarray:
+        """(T, J) ``desired`` or ``actual`` angles in radians."""
+        return np.stack([self.table[f"{kind}_{j}"].to_numpy(dtype=float) for j in self.joints], axis=1)
+
+    def hidden(self, module: int, net: str) -> np.ndarray:
+        """(T, H) hidden activations of module's ``fwd``/``inv``/``rp`` network."""
+        cols = [c for c in self.table.columns if c.startswith(f"m{module}_{net}_h")]
+        cols.sort(key=lambda c: int(c.rsplit("_h", 1)[1]))
+        if not cols:
+            return np.zeros((self.steps, 0))
+        return np.stack([self.table[c].to_numpy(dtype=float) for c in cols], axis=1)
+
+    def segments(self) -> list[tuple[int, int, int]]:
+        """Contiguous movements as (start step, end step exclusive, context index)."""
+        return _runs(self.context)
+
+
+def _runs(values: np.ndarray) -> list[tuple[int, int, int]]:
+    """Runs of equal values: (start, end exclusive, value)."""
+    values = np.asarray(values)
+    if values.size == 0:
+        return []
+    cuts = np.flatnonzero(values[1:] != values[:-1]) + 1
+    starts = np.concatenate([[0], cuts])
+    ends = np.concatenate([cuts, [values.size]])
+    return [(int(s), int(e), int(values[s])) for s, e in zip(starts, ends)]
+
+
+def read_detail(path: str | Path, name: str) -> EpochDetail:
+    """Read a detail Parquet file; ``InputError`` if it is unreadable or lacks columns."""
+    import pyarrow.parquet as pq
+
+    path = Path(path)
+    try:
+        table = pq.read_table(path).to_pandas()
+    except (OSError, ValueError) as exc:
+        raise InputError(path, f"cannot read the detail file ({exc})") from None
+    columns = set(table.columns)
+    missing = [c for c in ("step", "context", "context_label", "winner", "fb_ratio", "m0_lambda", "m0_p", "m0_pred_err")
+               if c not in columns]
+    if missing or len(table) == 0:
+        raise InputError(path, "not a detail file of `dance train`/`dance run` "
+                               + (f"(missing {', '.join(missing)})" if missing else "(no rows)"))
+    n = 0
+    while f"m{n}_lambda" in columns:
+        n += 1
+    joints = tuple(c.removeprefix("desired_") for c in table.columns if c.startswith("desired_"))
+    labels: dict[int, str] = {}
+    for index, label in zip(table["context"].to_numpy(), table["context_label"].astype(str)):
+        labels.setdefault(int(index), label)
+    ordered = tuple(labels.get(k, f"context {k}") for k in range(max(labels) + 1))
+    return EpochDetail(name, table, n, joints, ordered)
+
+
+def _experiment_name(run_dir: Path) -> str:
+    try:
+        return str(tomllib.loads((run_dir / "config.toml").read_text(encoding="utf-8")).get("experiment", run_dir.name))
+    except (OSError, tomllib.TOMLDecodeError):
+        return run_dir.name
+
+
+def _boundary_tolerance(run_dir: Path) -> int:
+    try:
+        data = tomllib.loads((run_dir / "config.toml").read_text(encoding="utf-8"))
+        return int(data.get("hypotheses", {}).get("boundary_tolerance", 2))
+    except (OSError, tomllib.TOMLDecodeError, TypeError, ValueError):
+        return 2
+
+
+def _read_json(path: Path) -> dict | None:
+    if not path.exists():
+        return None
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise InputError(path, f"not readable JSON ({exc})") from None
+    if not isinstance(data, dict):
+        raise InputError(path, "expected a JSON object")
+    return data
+
+
+# ----------------------------------------------------------------------------- figures
+
+
+def _figure(width: float, height: float):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width, height), dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _n_modules(metrics) -> int:
+    n = 0
+    while f"pred_err_{n}" in metrics.columns:
+        n += 1
+    return n
+
+
+def training_figure(metrics, title: str = ""):
+    """Figure 7.1: the whole run against epoch, n + 4 panels (``metrics``: metrics.csv)."""
+    n = _n_modules(metrics)
+    if n == 0 or len(metrics) == 0:
+        raise InputError("metrics.csv", "no per-module prediction errors (pred_err_<i> columns) or no epochs")
+    epoch = metrics["epoch"].to_numpy()
+    fig = _figure(10.0, 1.75 * (n + 4) + 0.6)
+    axes = fig.subplots(n + 4, 1, sharex=True)
+    lw = 1.0 if len(epoch) < 500 else 0.7
+    for i in range(n):
+        ax, color = axes[i], module_rgb(i)
+        ax.plot(epoch, metrics[f"pred_err_{i}"], color=color, linestyle="--", linewidth=lw, label="summed error")
+        ax.plot(epoch, metrics[f"pred_err_lambda_{i}"], color=color, linestyle="-", linewidth=lw + 0.3,
+                label="summed error × λ (while in charge)")
+        ax.set_title(f"module {i}: forward-model prediction error per epoch", loc="left", fontsize=10)
+        ax.set_ylabel(r"$\Sigma_t\,|x - \hat{x}|$")
+        ax.legend(loc="upper right", fontsize=8, frameon=False)
+    grey = "0.25"
+    ax = axes[n]
+    ax.plot(epoch, metrics["u_fb_sum"], color=grey, linewidth=lw)
+    ax.set_title("total feedback-error command (0 = the modules need no correction)", loc="left", fontsize=10)
+    ax.set_ylim(bottom=0)
+    ax.set_ylabel(r"$\Sigma_t\,|u_{fb}|$ (rad/s)")
+    ax = axes[n + 1]
+    mean, std = metrics["fb_ratio_mean"].to_numpy(), metrics["fb_ratio_std"].to_numpy()
+    ax.fill_between(epoch, np.maximum(mean - std, 0.0), mean + std, color="0.8", linewidth=0, label="± s.d. over the epoch's steps")
+    ax.plot(epoch, mean, color=grey, linewidth=lw, label="mean")
+    ax.set_title("share of the command that is feedback, |u_fb| / |u| (ideally → 0)", loc="left", fontsize=10)
+    ax.set_ylabel("ratio")
+    ax.set_ylim(bottom=0.0)
+    ax.legend(loc="upper right", fontsize=8, frameon=False)
+    ax = axes[n + 2]
+    ax.plot(epoch, metrics["transitions"], color=grey, linewidth=lw, drawstyle="steps-mid")
+    ax.set_title("transitions of the winning module (argmax λ), counting the first", loc="left", fontsize=10)
+    ax.set_ylabel("transitions")
+    ax.set_ylim(0, float(metrics["transitions"].max()) + 1)
+    ax.yaxis.get_major_locator().set_params(integer=True)
+    ax = axes[n + 3]
+    ax.plot(epoch, metrics["abs_error_sum"], color=grey, linewidth=lw)
+    last_deg = float(metrics["tracking_mae_deg"].iloc[-1]) if "tracking_mae_deg" in metrics else float("nan")
+    ax.set_title(f"summed absolute tracking error (last epoch: {last_deg:.2f}° mean per joint and step)",
+                 loc="left", fontsize=10)
+    ax.set_ylim(bottom=0)
+    ax.set_ylabel("$\\Sigma_t \\Sigma_j\\,|x' - x|$\n(joint ranges → [0, 1])")
+    ax.set_xlabel("epoch")
+    ax.set_xlim(epoch[0], max(epoch[-1], epoch[0] + 1))
+    for ax in axes:
+        ax.grid(True, color="0.92", linewidth=0.6)
+    fig.suptitle(f"{title}: the training run ({len(epoch)} epochs)".strip(": "), fontsize=12)
+    return fig
+
+
+def _shade_context(ax, detail: EpochDetail, labels: bool = False) -> None:
+    """Movements as grey bands (with their names on top if ``labels``)."""
+    n = len(detail.labels)
+    for start, end, k in detail.segments():
+        ax.axvspan(start - 0.5, end - 0.5, color=_context_grey(k, n), linewidth=0, zorder=0)
+        if labels:
+            ax.text((start + end - 1) / 2, 1.02, detail.labels[k], transform=ax.get_xaxis_transform(),
+                    ha="center", va="bottom", fontsize=8, color="0.3", clip_on=False)
+
+
+def _boundaries(ax, detail: EpochDetail) -> None:
+    for start, _, _ in detail.segments()[1:]:
+        ax.axvline(start - 0.5, color="0.55", linestyle=":", linewidth=0.9, zorder=1)
+
+
+def _epoch_title(detail: EpochDetail) -> str:
+    return "action generation (learning off)" if detail.name == "eval" else f"epoch {detail.name} (learning on)"
+
+
+def epoch_figure(detail: EpochDetail, title: str = ""):
+    """Figure 7.2: one epoch against step, 2n + 2 panels."""
+    n = detail.n_modules
+    fig = _figure(10.0, 1.45 * (2 * n + 2) + 0.8)
+    axes = fig.subplots(2 * n + 2, 1, sharex=True)
+    t = detail.step
+    err, lam, p = detail.per_module("pred_err"), detail.lam, detail.per_module("p")
+    top = float(np.nanmax(err)) * 1.08 if np.isfinite(err).any() and np.nanmax(err) > 0 else 1.0
+    for i in range(n):
+        color = module_rgb(i)
+        ax = axes[2 * i]
+        ax.plot(t, err[:, i], color=color, linewidth=1.3)
+        ax.set_ylim(0, top)
+        ax.set_ylabel(r"$|x - \hat{x}|$")
+        ax.set_title(f"module {i}: prediction error of its forward model", loc="left", fontsize=10)
+        ax = axes[2 * i + 1]
+        ax.plot(t, lam[:, i], color=color, linewidth=2.6, alpha=0.55, label="λ responsibility")
+        ax.plot(t, p[:, i], color=color, linewidth=1.2, linestyle=(0, (4, 2)), label="p (predictor's prior)")
+        ax.set_ylim(-0.03, 1.05)
+        ax.set_ylabel("λ, p")
+        ax.set_title(f"module {i}: responsibility λ and the predictor's prior p", loc="left", fontsize=10)
+        ax.legend(loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8, frameon=False)
+    ax = axes[2 * n]
+    ratio = detail.table["fb_ratio"].to_numpy(dtype=float)
+    ax.plot(t, ratio, color="0.25", linewidth=1.2)
+    finite = ratio[np.isfinite(ratio)]
+    ceiling = max(1.0, float(np.percentile(finite, 99)) * 1.1) if finite.size else 1.0
+    ax.set_ylim(0, ceiling)
+    ax.set_ylabel(r"$|u_{fb}|\,/\,|u|$")
+    ax.set_title("share of the command that is feedback (ideally ≈ 0 after training)", loc="left", fontsize=10)
+    ax = axes[2 * n + 1]
+    _shade_context(ax, detail, labels=True)
+    for i in range(n):
+        ax.plot(t, lam[:, i], color=module_rgb(i), linewidth=1.5, label=f"module {i}")
+    ax.set_ylim(-0.03, 1.05)
+    ax.set_ylabel("λ")
+    ax.set_title("all responsibilities λ over the movements (grey bands = context)", loc="left", fontsize=10, pad=14)
+    ax.legend(loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8, frameon=False)
+    ax.set_xlabel(STEP_LABEL)
+    ax.set_xlim(t[0] - 0.5, t[-1] + 0.5)
+    for ax in axes[: 2 * n + 1]:
+        _boundaries(ax, detail)
+    for ax in axes:
+        ax.grid(True, axis="y", color="0.92", linewidth=0.6)
+    fig.suptitle(f"{title}: {_epoch_title(detail)}, modules and responsibilities".strip(": "), fontsize=12)
+    return fig
+
+
+def _meaning(name: str) -> str:
+    """'+ = <what a positive angle means>' of a robot joint (``sim.joints``), if known."""
+    from sim.joints import JOINT_NAMES, joint
+
+    if name not in JOINT_NAMES:
+        return ""
+    spec = joint(name)
+    return f"{spec.side} {name[2:].split('_')[0]}, + = {spec.meaning}"
+
+
+def _grid(fig, count: int, columns: int, **kw):
+    """``count`` axes in a grid of ``columns`` (the unused cells removed)."""
+    rows = -(-count // columns)
+    axes = np.atleast_1d(fig.subplots(rows, columns, squeeze=False, **kw)).ravel()
+    for ax in axes[count:]:
+        fig.delaxes(ax)
+    return list(axes[:count])
+
+
+def tracking_figure(detail: EpochDetail, title: str = "", winner_background: bool = False):
+    """Figure 7.3 (or 7.10 with ``winner_background``): desired vs reached per joint, degrees."""
+    joints = detail.joints
+    if not joints:
+        raise InputError(None, f"epoch {detail.name}: the detail file has no desired_<joint> columns")
+    columns = 1 if len(joints) == 1 else 2
+    rows = -(-len(joints) // columns)
+    fig = _figure(11.0, 2.5 * rows + 1.0)
+    axes = _grid(fig, len(joints), columns, sharex=True)
+    t = detail.step
+    desired, actual = np.degrees(detail.angles("desired")), np.degrees(detail.angles("actual"))
+    for k, (ax, name) in enumerate(zip(axes, joints)):
+        if winner_background:
+            for start, end, w in _runs(detail.winner):
+                ax.axvspan(start - 0.5, end - 0.5, color=pale(module_rgb(w)), linewidth=0, zorder=0)
+        else:
+            _boundaries(ax, detail)
+        ax.plot(t, desired[:, k], zorder=3, **DESIRED_STYLE)
+        ax.plot(t, actual[:, k], zorder=4, **ACTUAL_STYLE)
+        mae = float(np.abs(desired[:, k] - actual[:, k]).mean())
+        ax.set_title(f"{name}  (mean |error| {mae:.2f}°)\n{_meaning(name)}", loc="left", fontsize=9.5)
+        ax.set_ylabel("angle (degrees)")
+        ax.set_xlim(t[0] - 0.5, t[-1] + 0.5)
+        ax.grid(True, color="0.9", linewidth=0.5, zorder=1)
+    for ax in axes[-columns:]:
+        ax.set_xlabel(STEP_LABEL)
+        ax.xaxis.set_tick_params(labelbottom=True)
+    handles, names = axes[0].get_legend_handles_labels()
+    if winner_background:
+        from matplotlib.patches import Patch
+
+        used = sorted(set(int(w) for w in detail.winner))
+        handles += [Patch(color=pale(module_rgb(i)), label=f"module {i} in charge") for i in used]
+        names += [f"module {i} in charge (winning λ)" for i in used]
+        what = "desired vs reached angles, background = the winning module"
+    else:
+        what = "desired vs reached angles (dotted: movement boundaries)"
+    fig.legend(handles, names, loc="outside lower center", ncols=min(len(names), 4), fontsize=9, frameon=False)
+    fig.suptitle(f"{title}: {_epoch_title(detail)}, {what}".strip(": "), fontsize=12)
+    return fig
+
+
+def attractor_figure(detail: EpochDetail, module: int, title: str = "", transient: int = TRANSIENT_STEPS,
+                     threshold: float = LAMBDA_ON):
+    """Figures 7.11/7.12: module's hidden nodes k vs k+1, forward and inverse model,
+    whole epoch and where λ > ``threshold``, from step ``transient`` on.
+
+    2·(H_fwd − 1) + 2·(H_inv − 1) panels; None when neither network has two hidden nodes.
+    """
+    nets = [(label, detail.hidden(module, short)) for label, short in (("forward model", "fwd"), ("inverse model", "inv"))]
+    nets = [(label, h) for label, h in nets if h.shape[1] >= 2]
+    if not nets:
+        return None
+    skip = min(max(int(transient), 0), detail.steps - 1)
+    lam = detail.lam[:, module]
+    keep = np.arange(detail.steps) >= skip
+    active = keep & (lam > threshold)
+    columns = max(h.shape[1] - 1 for _, h in nets)
+    rows = 2 * len(nets)
+    size = 2.35 if columns > 3 else 2.9
+    fig = _figure(max(size * columns, 6.0) + 0.4, size * rows + 1.0)
+    grid = fig.subplots(rows, columns, squeeze=False)
+    color = module_rgb(module)
+    for r, (label, h) in enumerate(nets):
+        for f, (mask, which) in enumerate(((keep, "whole epoch"), (active, f"only where λ > {threshold:g}"))):
+            row = 2 * r + f
+            for k in range(columns):
+                ax = grid[row, k]
+                if k >= h.shape[1] - 1:
+                    fig.delaxes(ax)
+                    continue
+                x, y = h[:, k].copy(), h[:, k + 1].copy()
+                x[~mask], y[~mask] = np.nan, np.nan  # gaps where filtered out: no false segments
+                ax.plot(x, y, color=color, linewidth=0.8, alpha=0.85)
+                ax.scatter(h[mask, k], h[mask, k + 1], s=4, color=color, zorder=3, linewidths=0)
+                if not mask.any():
+                    ax.text(0.5, 0.5, "no steps", transform=ax.transAxes, ha="center", va="center", color="0.4")
+                ax.set_xlim(-0.02, 1.02)
+                ax.set_ylim(-0.02, 1.02)
+                ax.set_aspect("equal")
+                ax.tick_params(labelsize=7)
+                ax.set_xlabel(f"hidden node {k + 1}", fontsize=8)
+                ax.set_ylabel(f"hidden node {k + 2}", fontsize=8)
+                ax.grid(True, color="0.93", linewidth=0.5)
+                if k == 0:
+                    ax.set_title(f"{label}, {which} ({int(mask.sum())} steps)", loc="left", fontsize=9)
+    fig.suptitle(f"{title}: {_epoch_title(detail)}, module {module} hidden-layer attractors "
+                 f"(first {skip} steps left out as transient)".strip(": "), fontsize=11)
+    return fig
+
+
+def run_figures(run_dir: str | Path, epoch: str | int | None = "last", transient: int = TRANSIENT_STEPS) -> dict:
+    """All figures of a run, ``{file stem: Figure}`` in the thesis' order (not saved)."""
+    from .trainer import read_metrics
+
+    run_dir = Path(run_dir)
+    name, path = resolve_epoch(run_dir, epoch)
+    detail = read_detail(path, name)
+    title = _experiment_name(run_dir)
+    figures = {"training": training_figure(read_metrics(run_dir), title)}
+    figures[f"epoch_{name}"] = epoch_figure(detail, title)
+    figures[f"tracking_{name}"] = tracking_figure(detail, title)
+    figures[f"tracking_lambda_{name}"] = tracking_figure(detail, title, winner_background=True)
+    for i in range(detail.n_modules):
+        fig = attractor_figure(detail, i, title, transient)
+        if fig is not None:
+            figures[f"attractors_{name}_module{i}"] = fig
+    return figures
+
+
+def save_figures(figures: dict, out_dir: str | Path, fmt: str = "png", report: dict | None = None) -> list[Path]:
+    """Save ``{stem: Figure}`` as ``out_dir/stem.fmt`` together (atomically), with
+    ``figures.json`` (``report`` plus each file's panel count) written last."""
+    if fmt not in FORMATS:
+        raise InputError("--format", f"must be one of {', '.join(FORMATS)}, got {fmt!r}")
+    out_dir = Path(out_dir)
+    written = []
+    index = []
+    with OutputSet(out_dir) as out:
+        for stem, fig in figures.items():
+            buf = io.BytesIO()
+            fig.savefig(buf, format=fmt, dpi=DPI, metadata={"Software": "dance analyze"} if fmt == "png" else None)
+            out.write_bytes(f"{stem}.{fmt}", buf.getvalue())
+            written.append(out_dir / f"{stem}.{fmt}")
+            index.append({"file": f"{stem}.{fmt}", "panels": len(fig.axes)})
+        out.write_json("figures.json", {**(report or {}), "format": fmt, "figures": index})
+    return written
+
+
+# -------------------------------------------------------------------------- hypotheses
+
+
+_HYPOTHESES = (
+    ("H1", "each module owns movements", "NMI(winner, context)"),
+    ("H2", "switches follow the context", "boundary F1"),
+    ("H3", "p reflects the context", "corr(p, λ); spread of p"),
+)
+
+
+def _cell(entry: dict | None) -> str:
+    """'value  holds?' of one hypothesis entry of summary.json/eval.json."""
+    if not entry:
+        return "-"
+    value = entry.get("value")
+    if isinstance(value, dict):
+        shown = "; ".join(_num(value.get(k)) for k in ("rp_lambda_corr", "rp_context_spread"))
+    else:
+        shown = _num(value)
+    return f"{shown}  {'yes' if entry.get('holds') else 'no'}"
+
+
+def _num(v) -> str:
+    return "n/a" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f"{float(v):.3f}"
+
+
+def _threshold(entry: dict | None) -> str:
+    if not entry:
+        return "-"
+    th = entry.get("threshold")
+    if isinstance(th, dict):
+        return "; ".join(f">= {float(th[k]):.2f}" for k in ("rp_lambda_corr", "rp_context_spread") if k in th)
+    return f">= {float(th):.2f}" if th is not None else "-"
+
+
+def hypothesis_table(summary: dict | None, evaluation: dict | None = None, tolerance: int = 2) -> list[str]:
+    """The three hypotheses as a small text table (value, threshold, holds) per source."""
+    sources = [(f"training (epoch {summary.get('epochs', 0) - 1})", summary)] if summary else []
+    if evaluation:
+        order = " [movements reordered]" if evaluation.get("shuffled") else ""
+        sources.append((f"action generation{order}", evaluation))
+    if not sources:
+        return ["hypotheses: no summary.json yet (the run has not finished) and no eval.json"]
+    reference = next(s for _, s in sources).get("hypotheses", {})
+    rows = [["hypothesis", "measure", "threshold", *(name for name, _ in sources)]]
+    for key, meaning, measure in _HYPOTHESES:
+        if key == "H2":
+            measure = f"{measure} (±{tolerance} steps)"
+        rows.append([f"{key} {meaning}", measure, _threshold(reference.get(key)),
+                     *(_cell(s.get("hypotheses", {}).get(key)) for _, s in sources)])
+    rows.append(["   (H1 also)", "purity", "", *(_num(s.get("purity")) for _, s in sources)])
+    widths = [max(len(r[c]) for r in rows) for c in range(len(rows[0]))]
+    lines = ["  ".join(cell.ljust(w) for cell, w in zip(r, widths)).rstrip() for r in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return lines
+
+
+# --------------------------------------------------------------------------------- API
+
+
+@dataclass
+class AnalysisResult:
+    """What ``analyze`` wrote and the hypothesis table it prints."""
+
+    dir: Path
+    files: list[Path]
+    panels: dict[str, int]
+    table: list[str] = field(default_factory=list)
+
+    def summary_lines(self) -> list[str]:
+        return [*self.table, "",
+                f"wrote {len(self.files)} figures to {self.dir}/: "
+                + ", ".join(f"{p.name} ({self.panels[p.stem]} panels)" for p in self.files)]
+
+
+def analyze(run_dir: str | Path, epoch: str | int | None = "last", fmt: str = "png",
+            transient: int = TRANSIENT_STEPS) -> AnalysisResult:
+    """``dance analyze``: write ``RUN_DIR/figures/`` and return the hypothesis table."""
+    run_dir = Path(run_dir)
+    if fmt not in FORMATS:
+        raise InputError("--format", f"must be one of {', '.join(FORMATS)}, got {fmt!r}")
+    if transient < 0:
+        raise InputError("--transient", f"must be >= 0 steps, got {transient}")
+    figures = run_figures(run_dir, epoch, transient)
+    name, path = resolve_epoch(run_dir, epoch)
+    report = {"run": str(run_dir), "epoch": name, "detail_file": str(path.relative_to(run_dir)),
+              "transient_steps": transient, "lambda_threshold": LAMBDA_ON}
+    files = save_figures(figures, run_dir / "figures", fmt, report)
+    panels = {stem: len(fig.axes) for stem, fig in figures.items()}
+    table = hypothesis_table(_read_json(run_dir / "summary.json"), _read_json(run_dir / "eval.json"),
+                             _boundary_tolerance(run_dir))
+    return AnalysisResult(run_dir / "figures", files, panels, table)
