@@ -15,7 +15,8 @@ The last line printed is JSON::
     {"frames": 720000, "read_csv_s": ..., "ingest_s": ..., "ratio_ingest_over_read_csv": ...,
      "angles_s": ..., "peak_memory_ratio": ..., ...}
 
-``ratio_ingest_over_read_csv`` must be ≤ 1.5 and ``peak_memory_ratio`` ≤ 4.
+``ratio_ingest_over_read_csv`` must be ≤ 1.5 and ``peak_memory_ratio`` ≤ 4. Diagnostics:
+``peak_memory_ratio_ingest`` / ``_angles`` are the peaks of the two phases (same base).
 Run: ``python bench/ingest.py [--minutes 60] [--repeat 3] [--keep DIR]``.
 """
 
@@ -93,12 +94,16 @@ class PeakRSS:
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            self.peak = max(self.peak, self.rss())
+            value = self.rss()
+            self._samples.append(value)
+            self.peak = max(self.peak, value)
             time.sleep(self.interval)
 
     def __enter__(self) -> "PeakRSS":
         self.base = self.rss()
         self.peak = self.base
+        self._samples: list[int] = []
+        self._phase_start = 0
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
         return self
@@ -107,6 +112,15 @@ class PeakRSS:
         self._stop.set()
         self._thread.join()
         self.peak = max(self.peak, self.rss())
+
+    def phase(self) -> int:
+        """Diagnostics: the peak since the last call (or the start), then start a new phase."""
+        peak = max(self._phase_peak(), self.rss())
+        self._phase_start = len(self._samples)
+        return peak
+
+    def _phase_peak(self) -> int:
+        return max(self._samples[self._phase_start:], default=self.base)
 
 
 def main() -> None:
@@ -133,6 +147,7 @@ def main() -> None:
         with PeakRSS() as mem:
             result = ingest(raw, work / "out", "long")
             del result
+            ingest_peak = mem.phase()
             try:
                 from mocap.angles import angles_stage
             except ImportError:
@@ -141,6 +156,7 @@ def main() -> None:
                 t = time.perf_counter()
                 angles_stage(work / "out" / "long.markers.parquet", work / "out")
                 angles_s = time.perf_counter() - t
+            angles_peak = mem.phase()
         peak_ratio = (mem.peak - mem.base) / marker_bytes
 
         read_times, ingest_times = [], []
@@ -162,6 +178,9 @@ def main() -> None:
             "marker_array_mb": round(marker_bytes / 1e6, 1),
             "peak_memory_mb": round((mem.peak - mem.base) / 1e6, 1),
             "peak_memory_ratio": round(peak_ratio, 3),
+            # diagnostics: the peak of each phase (same base), to see which one sets it
+            "peak_memory_ratio_ingest": round((ingest_peak - mem.base) / marker_bytes, 3),
+            "peak_memory_ratio_angles": round((angles_peak - mem.base) / marker_bytes, 3),
             "relabels": len(report["relabels"]),
             "gaps_filled": sum(g["method"] != "unfilled" for g in report["gaps"]),
             "rrd_stride": report.get("rrd_stride"),

@@ -35,7 +35,7 @@ import pandas as pd
 from sim.joints import JOINT_NAMES, joint as robot_joint
 
 from .files import InputError, OutputSet, close_rrd, open_rrd, safe_name
-from .markers import Event, MarkerTable, read_markers, skeleton_edges
+from .markers import Event, MarkerTable, marker_names, read_markers, skeleton_edges
 from .resample import METHODS, Resampler, finite_runs
 
 __all__ = [
@@ -563,6 +563,7 @@ class _Geometry:
     def __init__(self, table: MarkerTable):
         self.table = table
         self._points: dict[tuple[str, ...], np.ndarray] = {}
+        self._vectors: dict[Segment, np.ndarray] = {}
 
     def point(self, markers: tuple[str, ...]) -> np.ndarray:
         if markers not in self._points:
@@ -573,7 +574,9 @@ class _Geometry:
         return self._points[markers]
 
     def vector(self, seg: Segment) -> np.ndarray:
-        return self.point(seg.end) - self.point(seg.start)
+        if seg not in self._vectors:  # joints share segments (the upper arm: shoulder_x, _y, elbow)
+            self._vectors[seg] = self.point(seg.end) - self.point(seg.start)
+        return self._vectors[seg]
 
 
 def body_frames(table: MarkerTable, spec: AngleSpec, geometry: _Geometry | None = None) -> dict[str, np.ndarray]:
@@ -602,7 +605,7 @@ def body_frames(table: MarkerTable, spec: AngleSpec, geometry: _Geometry | None 
 
 def _direction(R: np.ndarray, word: str) -> np.ndarray:
     axis, sign = DIRECTIONS[word]
-    return R[:, axis] * sign
+    return R[:, axis] if sign > 0 else -R[:, axis]
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
@@ -621,31 +624,47 @@ def _unwrap_runs(a: np.ndarray, centre: float) -> np.ndarray:
 
 @dataclass
 class _Computed:
-    angles: np.ndarray  # (n_frames, n_joints) robot radians
+    angles: np.ndarray  # (n_frames, n_joints) robot radians, column-major (one joint's series is contiguous)
     ill_conditioned: dict[str, int]
-    frames: dict[str, np.ndarray]
-    geometry: _Geometry
+
+
+#: Frames per block of the angle computation: bounds its temporaries (points, vectors, body
+#: frames) on a long recording, and keeps them in cache.
+BLOCK_FRAMES = 1 << 15
 
 
 def _compute(table: MarkerTable, spec: AngleSpec) -> _Computed:
     spec.check_markers(table.names, table.source or None)
+    n = table.n_frames
+    angles = np.empty((n, len(spec.joints)), order="F")
+    ill = {r.joint: 0 for r in spec.joints}
+    for lo in range(0, n, BLOCK_FRAMES):
+        hi = min(n, lo + BLOCK_FRAMES)
+        block = table.replace(positions=table.positions[lo:hi], status=table.status[lo:hi])
+        _angles_block(block, spec, angles[lo:hi], ill)
+    for c, rule in enumerate(spec.joints):  # over the whole series: a run may span blocks
+        if rule.measure == "projected":
+            lo, hi = robot_joint(rule.joint).range
+            angles[:, c] = _unwrap_runs(angles[:, c], (lo + hi) / 2)
+    return _Computed(angles, ill)
+
+
+def _angles_block(table: MarkerTable, spec: AngleSpec, out: np.ndarray, ill: dict[str, int]) -> None:
+    """Robot angles of the frames of ``table`` into ``out`` (before unwrapping); adds the
+    ill-conditioned frames to ``ill``."""
     geo = _Geometry(table)
     frames = body_frames(table, spec, geo)
     n = table.n_frames
-    angles = np.empty((n, len(spec.joints)))
-    ill: dict[str, int] = {}
     with np.errstate(invalid="ignore", divide="ignore"):
         for c, rule in enumerate(spec.joints):
             vs = [geo.vector(s) for s in rule.segments]
             if rule.measure == "3d":
                 u, w = _normalise(vs[0]), _normalise(vs[1])
                 a = np.arccos(np.clip(np.einsum("nk,nk->n", u, w), -1.0, 1.0))
-                ill[rule.joint] = 0
             elif rule.measure == "elevation":
                 p = _direction(frames[rule.frame], rule.positive)
                 u = _normalise(vs[0])
                 a = np.arcsin(np.clip(np.einsum("nk,nk->n", u, p), -1.0, 1.0))
-                ill[rule.joint] = 0
             else:
                 R = frames[rule.frame]
                 z, p = _direction(R, rule.zero), _direction(R, rule.positive)
@@ -655,13 +674,8 @@ def _compute(table: MarkerTable, spec: AngleSpec) -> _Computed:
                     parts.append(np.arctan2(y, x))
                     bad |= np.hypot(x, y) < ILL_CONDITIONED * np.linalg.norm(v, axis=1)
                 a = parts[0] if len(parts) == 1 else _wrap(parts[1] - parts[0])
-                ill[rule.joint] = int((bad & np.isfinite(a)).sum())
-            a = rule.sign * a + math.radians(rule.offset_deg)
-            if rule.measure == "projected":
-                lo, hi = robot_joint(rule.joint).range
-                a = _unwrap_runs(a, (lo + hi) / 2)
-            angles[:, c] = a
-    return _Computed(angles, ill, frames, geo)
+                ill[rule.joint] += int((bad & np.isfinite(a)).sum())
+            out[:, c] = rule.sign * a + math.radians(rule.offset_deg)
 
 
 def compute_angles(table: MarkerTable, spec: AngleSpec) -> pd.DataFrame:
@@ -692,6 +706,11 @@ def resample_angles(
     joints = [c for c in df.columns if c not in ("time", "step", "context")]
     values = rs(df[joints].to_numpy(dtype=np.float64))
     t0 = float(df["time"].iloc[0]) if "time" in df.columns and len(df) else 0.0
+    return _target_frame(values, joints, t0, target_hz)
+
+
+def _target_frame(values: np.ndarray, joints: list[str], t0: float, target_hz: float) -> pd.DataFrame:
+    """Columns ``time`` (on the target grid from ``t0``), ``step`` and the joints."""
     steps = np.arange(values.shape[0])
     out = pd.DataFrame(values, columns=joints)
     out.insert(0, "step", steps)
@@ -837,7 +856,10 @@ def angles_stage(
     out_dir = Path(out_dir) if out_dir is not None else markers_path.parent
     if decimate not in METHODS:
         raise InputError("--decimate", f"unknown method {decimate!r} (choose {' or '.join(METHODS)})")
-    table = read_markers(markers_path)
+    all_names = marker_names(markers_path)
+    the_spec = _resolve_spec_arg(spec, all_names, markers_path)
+    needed = set(the_spec.markers)
+    table = read_markers(markers_path, [m for m in all_names if m in needed])  # only the markers the angles need
     if table.n_frames < 2:
         raise InputError(markers_path, f"has {table.n_frames} frame(s); at least 2 are needed")
     ingest_path = markers_path.with_name(f"{name}.ingest.json")
@@ -848,14 +870,11 @@ def angles_stage(
             events = [Event(str(e["name"]), int(e["frame"]), float(e["time"])) for e in ingest["events"]]
         except (KeyError, TypeError, ValueError):
             raise InputError(ingest_path, "events: each must have name, frame and time") from None
-    the_spec = _resolve_spec_arg(spec, table.names, markers_path)
     resampler = Resampler(float(table.frequency), float(rate), decimate, lowpass)
     out = OutputSet(out_dir)  # checks the folder before the work; writes nothing until the end
 
     computed = _compute(table, the_spec)
-    source_df = pd.DataFrame(computed.angles, columns=the_spec.joint_names)
-    source_df.insert(0, "time", table.time)
-    target = resample_angles(source_df, table.frequency, rate, lowpass, decimate)
+    target = _target_frame(resampler(computed.angles), the_spec.joint_names, table.time_start, rate)
     target["context"] = context_column(target["time"].to_numpy(), events)
 
     report = _report(name, markers_path, ingest_path if ingest else None, ingest, table, the_spec, resampler,
@@ -870,13 +889,29 @@ def angles_stage(
         csv_text = target.to_csv(index=False, na_rep="NaN", lineterminator="\n")  # exact floats
         out.write_text(f"{name}.angles.csv", csv_text)
         if rrd:
-            log_angles_rrd(out.path(f"{name}.angles.rrd"), name, table, the_spec, computed, source_df, raw_target,
-                           rate)
+            view = _drawing_view(markers_path, table, all_names)
+            log_angles_rrd(out.path(f"{name}.angles.rrd"), name, view, the_spec, computed.angles, table.time_start,
+                           table.frequency, raw_target, rate)
         report["outputs"] = {"csv": f"{name}.angles.csv", "report": f"{name}.angles.json",
                              "rrd": f"{name}.angles.rrd" if rrd else None}
         out.write_json(f"{name}.angles.json", report)
     return AnglesResult(name, out_dir / f"{name}.angles.csv", out_dir / f"{name}.angles.json",
                         out_dir / f"{name}.angles.rrd" if rrd else None, report, target)
+
+
+def _drawing_view(markers_path: Path, table: MarkerTable, all_names: list[str]) -> MarkerTable:
+    """Every marker of the recording at the 3D drawing rate (``_view_step``): the spec's
+    from ``table``, the others read from the file (only their columns)."""
+    step = _view_step(table.frequency, table.n_frames)
+    others = [m for m in all_names if m not in table.names]
+    pos, status = table.positions[::step], table.status[::step]
+    if others:
+        extra = read_markers(markers_path, others, step=step)
+        order = [*table.names, *others]
+        idx = [order.index(m) for m in all_names]  # back to the file's marker order
+        pos = np.concatenate([pos, extra.positions], axis=1)[:, idx]
+        status = np.concatenate([status, extra.status], axis=1)[:, idx]
+    return table.replace(positions=pos, status=status, names=list(all_names), frequency=table.frequency / step)
 
 
 def _report(name, markers_path, ingest_path, ingest, table, spec, resampler, computed, target, events,
@@ -963,8 +998,17 @@ def _report(name, markers_path, ingest_path, ingest, table, spec, resampler, com
 # ---------------------------------------------------------------------------------------
 # Rerun recording
 # ---------------------------------------------------------------------------------------
-RRD_3D_MAX_HZ = 50.0  # the 3D view is drawn at most this often (the series keep every sample)
+RRD_3D_MAX_HZ = 50.0  # the 3D view is drawn at most this often
 RRD_3D_MAX_FRAMES = 36_000  # and with at most this many frames in all
+#: The source-rate series are drawn at a stride beyond this many samples (a 1-hour 200 Hz
+#: recording: every 8th); the target-rate series always keep every step.
+RRD_SOURCE_MAX_SAMPLES = 100_000
+
+
+def _view_step(frequency: float, n_frames: int) -> int:
+    """The stride of the frames drawn in 3D."""
+    return max(1, int(math.ceil(frequency / RRD_3D_MAX_HZ)), int(math.ceil(n_frames / RRD_3D_MAX_FRAMES)))
+
 _JOINT_COLOURS = [(230, 80, 60), (60, 140, 230), (80, 190, 90), (230, 170, 40), (170, 90, 210), (40, 190, 190)]
 
 
@@ -987,11 +1031,14 @@ def _plane_keys(spec: AngleSpec) -> list[tuple[str, str, str, tuple[str, ...], l
     return [(k[0], k[1], k[2], k[3], v) for k, v in planes.items()]
 
 
-def log_angles_rrd(path, name: str, table: MarkerTable, spec: AngleSpec, computed: _Computed,
-                   source_df: pd.DataFrame, target: pd.DataFrame, target_hz: float) -> None:
+def log_angles_rrd(path, name: str, view: MarkerTable, spec: AngleSpec, source: np.ndarray, source_t0: float,
+                   source_hz: float, target: pd.DataFrame, target_hz: float) -> None:
     """Write the angle series (source and target rate, degrees) and the stick figure with the
     body frames and projection planes to a Rerun recording with a default blueprint.
 
+    ``view``: the markers to draw in 3D (all of them, at the drawing rate: ``read_markers(...,
+    step=...)``); ``source``: the angles at ``source_hz`` from ``source_t0`` (n, joints), drawn
+    at a stride beyond ``RRD_SOURCE_MAX_SAMPLES``; ``target``: every step is drawn.
     Entities: ``body/markers``, ``body/skeleton``, ``body/frames/<frame>`` (axes: red
     forward, green left, blue up), ``body/planes/<n>`` (translucent quads),
     ``angles/<joint>/source`` and ``angles/<joint>/target`` (degrees), ``events``.
@@ -1000,7 +1047,8 @@ def log_angles_rrd(path, name: str, table: MarkerTable, spec: AngleSpec, compute
     import rerun.blueprint as rrb
 
     joints = spec.joint_names
-    rates = {"source": table.frequency, "target": target_hz}
+    table = view
+    rates = {"source": source_hz, "target": target_hz}
     cols = 3 if len(joints) > 4 else 2
     blueprint = rrb.Blueprint(
         rrb.Horizontal(
@@ -1022,33 +1070,35 @@ def log_angles_rrd(path, name: str, table: MarkerTable, spec: AngleSpec, compute
     rec = open_rrd(path, blueprint, recording_id=f"angles-{name}")
     timeline = lambda t: [rr.TimeColumn("time", duration=np.asarray(t, dtype=np.float64))]  # noqa: E731
 
+    stride = max(1, int(math.ceil(len(source) / RRD_SOURCE_MAX_SAMPLES)))
+    shown = f" (every {stride}th sample)" if stride > 1 else ""
     rec.log("/readme", rr.TextDocument(
-        f"**{name}**, spec `{spec.name}`. Plots: grey = angle at the {table.frequency:g} Hz source rate, "
+        f"**{name}**, spec `{spec.name}`. Plots: grey = angle at the {source_hz:g} Hz source rate{shown}, "
         f"colour (line and dots) = the {target_hz:g} Hz target the robot gets (before clipping), degrees. "
         "3D: body frames (red forward, green left, blue up) and, per joint, the plane its angle is "
         "measured in (projected) or from (elevation), anchored at the segment's start.",
         media_type="text/markdown"), static=True)
 
     # -- angle series ---------------------------------------------------------------------
+    rows = np.arange(0, len(source), stride)
+    series = {"source": (source_t0 + rows / source_hz, lambda k: source[rows, k]),
+              "target": (target["time"].to_numpy(), lambda k: target[joints[k]].to_numpy())}
     for k, j in enumerate(joints):
         colour = _JOINT_COLOURS[k % len(_JOINT_COLOURS)]
-        for kind, df, width, col in (("source", source_df, 1.0, (170, 170, 170)),
-                                     ("target", target, 2.5, colour)):
+        for kind, width, col in (("source", 1.0, (170, 170, 170)), ("target", 2.5, colour)):
             entity = f"/angles/{j}/{kind}"
             label = f"{j} @ {rates[kind]:g} Hz ({kind})"
             rec.log(entity, rr.SeriesLines(names=label, colors=[col], widths=width), static=True)
             if kind == "target":  # the samples the robot gets, as dots on the line
                 rec.log(entity, rr.SeriesPoints(names=label, colors=[col], markers="circle", marker_sizes=2.0),
                         static=True)
-            v = df[j].to_numpy()
-            rec.send_columns(entity, indexes=timeline(df["time"].to_numpy()),
-                             columns=rr.Scalars.columns(scalars=np.degrees(v)))
+            times, values = series[kind]
+            rec.send_columns(entity, indexes=timeline(times), columns=rr.Scalars.columns(scalars=np.degrees(values(k))))
 
-    # -- 3D: markers, skeleton, frames, planes --------------------------------------------
-    stride = max(1, int(math.ceil(table.frequency / RRD_3D_MAX_HZ)), int(math.ceil(table.n_frames / RRD_3D_MAX_FRAMES)))
-    rows = np.arange(0, table.n_frames, stride)
-    times = table.time[rows]
-    pos = table.positions[rows].astype(np.float32)
+    # -- 3D: markers, skeleton, frames, planes (every frame of the view) ------------------
+    rows = np.arange(table.n_frames)
+    times = table.time
+    pos = table.positions.astype(np.float32)
     finite = np.isfinite(pos).all(axis=2)
     rec.log("/body", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     spec_markers = set(spec.markers)
@@ -1084,24 +1134,26 @@ def log_angles_rrd(path, name: str, table: MarkerTable, spec: AngleSpec, compute
         rec.send_columns("/body/skeleton", indexes=timeline(times),
                          columns=rr.LineStrips3D.columns(strips=seg[ok]).partition(ok.sum(axis=1)))
 
-    geo = computed.geometry
+    geo = _Geometry(table)
+    frames = body_frames(table, spec, geo)
     size = _body_scale(table, spec)
-    for fname, R in computed.frames.items():
+    for fname, R in frames.items():
         f = spec.frames[fname]
         origin = geo.point(f.origin) if f.origin else _frame_centre(geo, f, table)
-        first = _log_moving(rec, rr, f"/body/frames/{fname}", origin[rows], R[rows], times, timeline)
+        frame_entity = f"/body/frames/{rr.escape_entity_path_part(fname)}"  # a spec's name: one path part
+        first = _log_moving(rec, rr, frame_entity, origin, R, times, timeline)
         if first is None:
             continue
         rec.set_time("time", duration=first)  # from the first frame on (not at the lab origin before it)
-        rec.log(f"/body/frames/{fname}/axes", rr.Arrows3D(
+        rec.log(f"{frame_entity}/axes", rr.Arrows3D(
             vectors=np.eye(3) * size * 0.6, colors=[(230, 60, 60), (60, 200, 60), (60, 120, 240)],
             labels=["forward", "left", "up"], radii=5.0))
     for n_plane, (fname, a, b, anchor, pj) in enumerate(_plane_keys(spec)):
-        R = computed.frames[fname]
+        R = frames[fname]
         ax_a, ax_b = _direction(R, a), _direction(R, b)
         M = np.stack([ax_a, ax_b, np.cross(ax_a, ax_b)], axis=1)  # rows: local x, y, z in lab
         entity = f"/body/planes/{n_plane}_{'_'.join(pj)}"
-        first = _log_moving(rec, rr, entity, geo.point(anchor)[rows], M[rows], times, timeline)
+        first = _log_moving(rec, rr, entity, geo.point(anchor), M, times, timeline)
         if first is None:
             continue
         rec.set_time("time", duration=first)
@@ -1127,9 +1179,13 @@ def _log_moving(rec, rr, entity, origin, R, times, timeline) -> float | None:
     ok = np.isfinite(origin).all(axis=1) & np.isfinite(R).all(axis=(1, 2))
     if not ok.any():
         return None
+    from scipy.spatial.transform import Rotation
+
     mats = np.transpose(R[ok], (0, 2, 1))  # columns = local axes in the parent frame
+    # as quaternions (xyzw, as Rerun's): Rerun converts a column of 3x3 matrices one by one
+    quats = Rotation.from_matrix(mats).as_quat()
     rec.send_columns(entity, indexes=timeline(times[ok]),
-                     columns=rr.Transform3D.columns(translation=origin[ok], mat3x3=mats))
+                     columns=rr.Transform3D.columns(translation=origin[ok], quaternion=quats))
     return float(times[ok][0])
 
 
@@ -1182,6 +1238,10 @@ def resolve_markers_arg(arg: str | None, processed_dir: str | Path = "data/proce
         if not p.exists():
             raise InputError(p, "no such markers file")
         return p
+    if Path(arg).name != arg or arg in (".", ".."):  # "../x", "a/b": a path, not a name
+        raise InputError(p, "is not a recording name (a NAME has no folders: it stands for "
+                         f"{processed_dir}/NAME.markers.parquet) nor a markers file; give the path of a "
+                         "NAME.markers.parquet file instead")
     candidate = processed_dir / f"{arg}.markers.parquet"
     if candidate.exists():
         return candidate

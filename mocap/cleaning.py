@@ -77,7 +77,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 from threadpoolctl import threadpool_limits
 
-from .markers import MarkerTable, Status
+from .markers import MarkerTable, Status, release_after
 
 __all__ = [
     "DEFAULT_UNLABELLED",
@@ -933,7 +933,8 @@ def relabel_fragments(
     gone (unassigned fragments keep their names and columns, in order), and the report.
     ``copy=False`` works in the input's own arrays instead of a copy (for a caller that
     gives the table up, e.g. a pipeline stage): the input is left changed and must not be
-    used; the result's arrays are views of its buffers.
+    used; the result's positions are a view of its buffer (compacted in place: the merged
+    fragments' share of a page-backed buffer, as the QTM reader makes, is given back).
     """
     rx = re.compile(pattern)
     frags = [i for i, nm in enumerate(table.names) if rx.search(nm)]
@@ -999,6 +1000,26 @@ def _columns(a: np.ndarray, keep: list[int]) -> np.ndarray:
     return out
 
 
+def _compact_in_place(positions: np.ndarray, keep: list[int], block: int = 1 << 14) -> np.ndarray:
+    """``positions[:, keep]`` as a C-contiguous array at the start of ``positions``' own buffer
+    (which must be C-contiguous), the rest of the buffer given back to the system where it can
+    be (``markers.release_after``): the merged fragments' columns cost no memory afterwards.
+
+    Rows are gathered block by block in increasing order; block [a, b) is written to
+    elements [a·K, b·K) (K = kept values per row), which ends before the rows not yet
+    gathered start (at b·M ≥ b·K), so nothing is overwritten before it is read.
+    """
+    n = positions.shape[0]
+    per_row = len(keep) * positions.shape[2]
+    flat = positions.reshape(-1)
+    for a in range(0, n, block):
+        b = min(n, a + block)
+        flat[a * per_row:b * per_row] = _columns(positions[a:b], keep).reshape(-1)
+    out = flat[: n * per_row].reshape(n, len(keep), positions.shape[2])
+    release_after(out, out.nbytes)
+    return out
+
+
 def _overlapping_groups(seen: list[np.ndarray]) -> list[np.ndarray]:
     """Groups of fragments linked by overlapping in time (spans sharing more than
     ``MAX_OVERLAP`` frames): only fragments of one group can compete for a marker at the
@@ -1020,8 +1041,8 @@ def _overlapping_groups(seen: list[np.ndarray]) -> list[np.ndarray]:
 def _build_relabelled(table: MarkerTable, frags: list[int], assigned: dict[int, int],
                       supplied: dict[int, np.ndarray], copy: bool):
     """The output table: kept columns with the merged samples written in — built in one
-    copy, or (``copy=False``) in the input's own arrays, kept columns moved left and the
-    result a view of their first columns."""
+    copy, or (``copy=False``) in the input's own positions buffer, the kept columns
+    compacted to its start and the rest given back (``_compact_in_place``)."""
     keep = [i for i in range(table.n_markers) if i not in assigned]
     records = []
     for f, m in assigned.items():
@@ -1040,11 +1061,14 @@ def _build_relabelled(table: MarkerTable, frags: list[int], assigned: dict[int, 
         for f, m in assigned.items():
             positions[supplied[f], m] = positions[supplied[f], f]
             status[supplied[f], m] = Status.RELABELLED
-        for k, c in enumerate(keep):  # keep is increasing: moving left never overwrites a kept one
-            if c != k:
-                positions[:, k] = positions[:, c]
-                status[:, k] = status[:, c]
-        positions, status = positions[:, : len(keep)], status[:, : len(keep)]
+        if positions.flags.c_contiguous:
+            positions = _compact_in_place(positions, keep)
+        else:
+            for k, c in enumerate(keep):  # keep is increasing: moving left never overwrites a kept one
+                if c != k:
+                    positions[:, k] = positions[:, c]
+            positions = positions[:, : len(keep)]
+        status = _columns(status, keep)  # small (uint8)
     unassigned = [table.names[f] for f in frags if f not in assigned]
     out = table.replace(positions=positions, names=[table.names[c] for c in keep], status=status)
     return out, RelabelReport(records, unassigned)

@@ -39,8 +39,8 @@ class InputError(Exception):
     """
 
     def __init__(self, source: str | os.PathLike | None, message: str, line: int | None = None):
-        self.source = None if source is None else str(source)
-        self.message = message
+        self.source = None if source is None else _one_line(str(source))
+        self.message = _one_line(str(message))
         self.line = line
         super().__init__(self.__str__())
 
@@ -49,6 +49,15 @@ class InputError(Exception):
             return self.message
         where = self.source if self.line is None else f"{self.source}:{self.line}"
         return f"{where}: {self.message}"
+
+
+_CONTROL = re.compile(r"[\x00-\x08\x0a-\x1f\x7f\x85\u2028\u2029]")
+
+
+def _one_line(text: str) -> str:
+    """``text`` with line breaks and control characters (from a user's file) escaped, so
+    that an error is always one line and cannot drive the terminal."""
+    return _CONTROL.sub(lambda m: repr(m.group())[1:-1], text)
 
 
 _SAFE = re.compile(r"[^A-Za-z0-9._+-]+")

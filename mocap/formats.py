@@ -1,7 +1,10 @@
 """Capture file formats: Qualisys QTM TSV 3D export and C3D, to and from ``MarkerTable``.
 
 Readers turn a user's file into a ``MarkerTable`` (mm, NaN where missing) or raise
-``InputError`` naming the file, the line where it applies, and what is wrong.
+``InputError`` naming the file, the line where it applies, and what is wrong. Values beyond
+the plausibility limits of ``mocap.markers`` (a rate outside 0.001 Hz–1 MHz, times beyond
+10⁹ s, frame numbers beyond 2⁵³, coordinates beyond 10⁹ mm) are damage and refused too:
+they would overflow later (Rerun keeps times as int64 nanoseconds).
 
 * ``read_qtm_tsv`` parses the header in Python and the data block with one compiled pass
   (numba, cached on disk) over 8 MiB chunks, straight into the final array, so it is
@@ -27,7 +30,17 @@ from pathlib import Path
 import numpy as np
 
 from .files import InputError
-from .markers import AXES, Event, MarkerTable
+from .markers import (
+    AXES,
+    MAX_COORDINATE_MM,
+    MAX_FRAME,
+    MAX_FREQUENCY_HZ,
+    MAX_TIME_S,
+    MIN_FREQUENCY_HZ,
+    Event,
+    MarkerTable,
+    page_backed,
+)
 
 __all__ = [
     "read_recording",
@@ -76,6 +89,7 @@ _HEADER_KEY = re.compile(r"^[A-Z][A-Z0-9_]*$")
 _INT_KEYS = ("NO_OF_FRAMES", "NO_OF_CAMERAS", "NO_OF_MARKERS", "NO_OF_ANALOG")
 _FLOAT_KEYS = ("FREQUENCY", "ANALOG_FREQUENCY")
 _MAX_HEADER_LINE = 1 << 20  # bytes; a longer "header line" is not a QTM header
+
 
 
 @dataclass
@@ -148,6 +162,7 @@ def read_qtm_tsv(path: str | os.PathLike) -> MarkerTable:
                     f"Time column spans {span:.3f} s but {n_frames} rows at {frequency:g} Hz span "
                     f"{expected:.3f} s; using FREQUENCY"
                 )
+    _check_time_axis(path, time_start, n_frames, frequency, first_line_no)
 
     meta = dict(header.meta)
     meta.update(
@@ -272,14 +287,33 @@ def _parse_event(values: list[str], path: Path, line_no: int) -> Event:
             raise ValueError
         frame = int(frame_f)
     except (ValueError, OverflowError):
-        raise InputError(path, f"EVENT {name!r}: frame {frame_text!r} is not a whole number", line=line_no) from None
+        raise InputError(path, f"EVENT {name!r}: frame {_short(frame_text)!r} is not a whole number",
+                         line=line_no) from None
+    if abs(frame) > MAX_FRAME:
+        raise InputError(path, f"EVENT {name!r}: frame {_short(frame_text)!r} is out of range (at most 2**53)",
+                         line=line_no)
     try:
         time = float(time_text)
         if not math.isfinite(time):
             raise ValueError
     except ValueError:
-        raise InputError(path, f"EVENT {name!r}: time {time_text!r} is not a number", line=line_no) from None
+        raise InputError(path, f"EVENT {name!r}: time {_short(time_text)!r} is not a number", line=line_no) from None
+    if abs(time) > MAX_TIME_S:
+        raise InputError(path, f"EVENT {name!r}: time {_short(time_text)!r} s is out of range (at most "
+                         f"{MAX_TIME_S:g} s)", line=line_no)
     return Event(name, frame, time)
+
+
+def _short(text: str, n: int = 40) -> str:
+    return text if len(text) <= n else text[: n - 3] + "..."
+
+
+def _check_time_axis(path: Path, time_start: float, n_frames: int, frequency: float, line: int | None = None) -> None:
+    """The frames' times must stay within ``MAX_TIME_S`` (they become int64 nanoseconds)."""
+    end = time_start + (n_frames - 1) / frequency
+    if not (abs(time_start) <= MAX_TIME_S and abs(end) <= MAX_TIME_S):
+        raise InputError(path, f"the recording's time axis ({time_start:g} s to {end:g} s) is out of range "
+                         f"(at most {MAX_TIME_S:g} s)", line=line)
 
 
 def _check_marker_names(h: _QtmHeader, path: Path) -> None:
@@ -350,6 +384,9 @@ def _header_frequency(h: _QtmHeader, path: Path) -> float:
         raise InputError(path, f"FREQUENCY is not a number: {value!r}", line=line)
     if value <= 0:
         raise InputError(path, f"FREQUENCY must be positive, got {value:g}", line=line)
+    if not MIN_FREQUENCY_HZ <= value <= MAX_FREQUENCY_HZ:
+        raise InputError(path, f"FREQUENCY {value:g} Hz is out of range ({MIN_FREQUENCY_HZ:g} to "
+                         f"{MAX_FREQUENCY_HZ:g} Hz)", line=line)
     return value
 
 
@@ -549,10 +586,13 @@ def _parse_lines(buf, start, stop, out, lead, status, row, n_lead, n_data, pow10
             else:
                 v = nan
             if col < n_lead:
-                if kind != 1 or not np.isfinite(v) or (col == 0 and v != np.floor(v)):
+                if kind != 1 or not np.isfinite(v) or (col == 0 and (v != np.floor(v) or abs(v) > 9007199254740992.0)) \
+                        or (col == 1 and abs(v) > 1e9):
                     return row, line_start, 3
                 lead[row, col] = v
             else:
+                if abs(v) > 1e9:  # MAX_COORDINATE_MM (NaN passes)
+                    return row, line_start, 3
                 out[row, col - n_lead] = v
             col += 1
             if c == 9:
@@ -604,7 +644,7 @@ def _parse_rows(
     n_lead = 2 if column_names[0] == "Frame" else 0
     n_data = len(column_names) - n_lead
     capacity = max(1, capacity)
-    out = np.empty((capacity, n_data), dtype=np.float64)
+    out = page_backed((capacity, n_data))  # relabelling can give back the fragments' share
     lead = np.empty((capacity, n_lead), dtype=np.float64)
     status = np.empty((capacity, n_data // 3), dtype=np.uint8)
     buf = np.empty(_CHUNK_BYTES + 1, dtype=np.uint8)
@@ -644,8 +684,11 @@ def _parse_rows(
             buf_offset += stop
     del buf
     if row < capacity:  # fewer rows than NO_OF_FRAMES promised
-        small = row < 0.9 * capacity
-        out, status = (a[:row].copy() if small else a[:row] for a in (out, status))
+        if row < 0.9 * capacity:
+            out = _grow(out, row, row)
+            status = status[:row].copy()
+        else:
+            out, status = out[:row], status[:row]
         lead = lead[:row]
     positions = out.reshape(row, n_data // 3, 3)
     if n_lead:
@@ -654,7 +697,9 @@ def _parse_rows(
 
 
 def _grow(a: np.ndarray, capacity: int, n: int) -> np.ndarray:
-    out = np.empty((capacity,) + a.shape[1:], dtype=a.dtype)
+    """``a``'s first ``n`` rows in a new array of ``capacity`` rows (page-backed for floats)."""
+    shape = (capacity,) + a.shape[1:]
+    out = page_backed(shape) if a.dtype == np.float64 else np.empty(shape, dtype=a.dtype)
     out[:n] = a[:n]
     return out
 
@@ -689,13 +734,23 @@ def _explain_bad_line(path: Path, data_offset: int, data_line: int, bad_offset: 
     for j, cell in enumerate(fields):
         text = cell.strip(" ")
         lead_col = frame_time and j < 2
+        shown = text if len(text) <= 40 else text[:37] + "..."
         if _NUMBER.fullmatch(text):
-            if lead_col and j == 0 and not float(text).is_integer():
-                raise InputError(path, f"column 'Frame' (field 1): {text!r} is not a whole number", line=line_no)
+            value = float(text)
+            if lead_col and j == 0 and not value.is_integer():
+                raise InputError(path, f"column 'Frame' (field 1): {shown!r} is not a whole number", line=line_no)
+            if lead_col and j == 0 and abs(value) > MAX_FRAME:
+                raise InputError(path, f"column 'Frame' (field 1): {shown!r} is out of range (at most 2**53)",
+                                 line=line_no)
+            if lead_col and j == 1 and abs(value) > MAX_TIME_S:
+                raise InputError(path, f"column 'Time' (field 2): {shown!r} s is out of range "
+                                 f"(at most {MAX_TIME_S:g} s)", line=line_no)
+            if not lead_col and abs(value) > MAX_COORDINATE_MM:
+                raise InputError(path, f"column {column_names[j]!r} (field {j + 1}): {shown!r} mm is out of range "
+                                 f"(at most {MAX_COORDINATE_MM:g} mm; a damaged file?)", line=line_no)
             continue
         if not lead_col and (text == "" or _MISSING_WORD.fullmatch(text)):
             continue
-        shown = text if len(text) <= 40 else text[:37] + "..."
         raise InputError(path, f"column {column_names[j]!r} (field {j + 1}): {shown!r} is not a number", line=line_no)
     raise InputError(path, "cannot read this data row", line=line_no)  # pragma: no cover - kernel/regex agree
 
@@ -910,6 +965,9 @@ def read_c3d(path: str | os.PathLike) -> MarkerTable:
     rate = _c3d_float(reader, "POINT:RATE", float(header.frame_rate))
     if not (math.isfinite(rate) and rate > 0):
         raise InputError(path, f"the point rate (POINT:RATE) is {rate:g}; it must be positive")
+    if not MIN_FREQUENCY_HZ <= rate <= MAX_FREQUENCY_HZ:
+        raise InputError(path, f"the point rate (POINT:RATE) {rate:g} Hz is out of range ({MIN_FREQUENCY_HZ:g} to "
+                         f"{MAX_FREQUENCY_HZ:g} Hz)")
     scale = _c3d_float(reader, "POINT:SCALE", float(header.scale_factor))
     used = _c3d_int(reader, "POINT:USED", int(header.point_count))
     if used <= 0:
@@ -944,6 +1002,13 @@ def read_c3d(path: str | os.PathLike) -> MarkerTable:
     if factor != 1.0:
         positions *= factor
     positions[~valid] = np.nan
+    with np.errstate(invalid="ignore"):
+        wild = np.abs(positions) > MAX_COORDINATE_MM  # NaN compares False
+    if wild.any():
+        f, m, _ = np.argwhere(wild)[0]
+        raise InputError(path, f"point {m + 1} at frame {first_frame + f}: coordinate {positions[f, m][wild[f, m]][0]:g} mm "
+                         f"is out of range (at most {MAX_COORDINATE_MM:g} mm; a damaged file?)")
+    _check_time_axis(path, (first_frame - 1) / rate, n_frames, rate)
 
     labels = _c3d_labels(reader, used, warn)
     prefixes = [p.strip() for p in _c3d_strings(reader, "SUBJECTS:LABEL_PREFIXES")]
@@ -956,6 +1021,10 @@ def read_c3d(path: str | os.PathLike) -> MarkerTable:
         raise InputError(path, "duplicate point labels" + (" after removing the subject prefix" if subject else "")
                          + ": " + ", ".join(dups))
     events = _c3d_events(reader, rate, warn)
+    wild_events = [e for e in events if not abs(e.time) <= MAX_TIME_S]
+    if wild_events:
+        warn.append(f"{len(wild_events)} event(s) with a time beyond {MAX_TIME_S:g} s skipped")
+        events = [e for e in events if abs(e.time) <= MAX_TIME_S]
     meta = {
         "labels": labels,
         "units": units_text or None,
@@ -1096,13 +1165,15 @@ def _c3d_points(path: Path, start: int, stride: int, n_frames: int, used: int, w
             values = c3d.DEC_to_IEEE_BYTES(block.tobytes()).reshape(n_frames, used, 4)
         else:
             values = block.view(">f4" if big else "<f4").reshape(n_frames, used, 4)
-        positions = values[:, :, :3].astype(np.float64)
+        positions = page_backed((n_frames, used, 3))  # relabelling can give back the fragments' share
+        positions[:] = values[:, :, :3]
         with np.errstate(invalid="ignore"):
             residual = values[:, :, 3]
             valid = ~(residual < 0) & np.isfinite(positions).all(axis=2)
     else:
         values = block.view(">i2" if big else "<i2").reshape(n_frames, used, 4)
-        positions = values[:, :, :3].astype(np.float64) * abs(scale)
+        positions = page_backed((n_frames, used, 3))
+        np.multiply(values[:, :, :3], abs(scale), out=positions)
         valid = values[:, :, 3] >= 0
     return positions, valid
 

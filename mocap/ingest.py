@@ -225,19 +225,19 @@ def log_markers_rrd(table: MarkerTable, path: str | Path, *, title: str = "inges
             columns=rr.LineStrips3D.columns(strips=seg[ok]).partition(ok.sum(axis=1)),
         )
 
-    # Every relabelled or filled sample at full rate, so short fills survive the stride.
-    fixed = np.isin(table.status, [Status.RELABELLED, Status.SPLINE, Status.DONOR])
-    if fixed.any():
-        frames_fixed = np.flatnonzero(fixed.any(axis=1))
-        sub = fixed[frames_fixed]
+    # Every relabelled or filled sample at full rate, so short fills survive the stride
+    # (gathered sample by sample: no full-size temporaries on a long recording).
+    f_idx, m_idx = np.nonzero(table.status >= Status.RELABELLED)  # RELABELLED, SPLINE, DONOR
+    if len(f_idx):
+        starts = np.flatnonzero(np.r_[True, f_idx[1:] != f_idx[:-1]])  # frame by frame (row-major order)
         rec.log("/fills", rr.Points3D.from_fields(radii=16.0), static=True)
         rec.send_columns(
             "/fills",
-            indexes=timeline(table.time[frames_fixed]),
+            indexes=timeline(table.time_start + f_idx[starts] / table.frequency),
             columns=rr.Points3D.columns(
-                positions=table.positions[frames_fixed][sub].astype(np.float32),
-                colors=palette[table.status[frames_fixed][sub]],
-            ).partition(sub.sum(axis=1)),
+                positions=table.positions[f_idx, m_idx].astype(np.float32),
+                colors=palette[table.status[f_idx, m_idx]],
+            ).partition(np.diff(np.r_[starts, len(f_idx)])),
         )
 
     for ev in table.events:
@@ -246,7 +246,7 @@ def log_markers_rrd(table: MarkerTable, path: str | Path, *, title: str = "inges
 
     for axis_i, axis in enumerate("XYZ"):
         for m in range(n_markers):
-            entity = f"/series/{axis}/{table.names[m]}"
+            entity = f"/series/{axis}/{rr.escape_entity_path_part(table.names[m])}"  # any name is one part
             rec.log(entity, rr.SeriesLines(names=table.names[m]), static=True)
             values = table.positions[rows, m, axis_i]
             ok = np.isfinite(values)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import mmap
 import os
 from dataclasses import dataclass, field
 from enum import IntEnum
@@ -27,12 +28,23 @@ __all__ = [
     "MarkerTable",
     "write_markers",
     "read_markers",
+    "marker_names",
     "SKELETONS",
     "skeleton_edges",
     "AXES",
+    "page_backed",
+    "release_after",
 ]
 
 AXES = ("X", "Y", "Z")
+
+# Plausibility limits of a capture: a value beyond them is damage, not a recording (and would
+# overflow later: Rerun keeps times as int64 nanoseconds, frame numbers are int64).
+MAX_FREQUENCY_HZ = 1e6
+MIN_FREQUENCY_HZ = 1e-3
+MAX_TIME_S = 1e9  # |time| of any frame or event (about 31 years)
+MAX_FRAME = 2**53  # |frame number|: exact in a double
+MAX_COORDINATE_MM = 1e9  # |coordinate| (1000 km)
 _META_KEY = b"dance.markers"
 
 
@@ -147,6 +159,39 @@ class MarkerTable:
         return int(np.clip(event.frame - self.first_frame, 0, self.n_frames - 1))
 
 
+# -- buffers a long recording can shrink in place -----------------------------------------
+def page_backed(shape: tuple[int, ...], dtype=np.float64) -> np.ndarray:
+    """A zero-filled array in its own private anonymous memory mapping.
+
+    Unlike a heap array, the part of it a later step no longer needs can be given back to
+    the system (``release_after``): relabelling compacts the parsed positions in place
+    and drops the merged fragments' share, so a long recording with many fragments is not
+    held twice. Falls back to ``np.zeros`` where anonymous mappings are not available.
+    """
+    count = int(np.prod(shape))
+    nbytes = count * np.dtype(dtype).itemsize
+    flags = getattr(mmap, "MAP_PRIVATE", 0) | getattr(mmap, "MAP_ANONYMOUS", 0)
+    if nbytes == 0 or not hasattr(mmap, "MAP_ANONYMOUS"):
+        return np.zeros(shape, dtype=dtype)
+    return np.frombuffer(mmap.mmap(-1, nbytes, flags=flags), dtype=dtype, count=count).reshape(shape)
+
+
+def release_after(a: np.ndarray, used_bytes: int) -> bool:
+    """Give back the memory pages of ``a``'s buffer beyond its first ``used_bytes`` (reading
+    them afterwards gives zeros); True if it could (``a`` is a view of a ``page_backed`` array)."""
+    root = a
+    while isinstance(root.base, np.ndarray):
+        root = root.base
+    buf = root.base.obj if isinstance(root.base, memoryview) else root.base
+    if not isinstance(buf, mmap.mmap) or not hasattr(mmap, "MADV_DONTNEED"):
+        return False
+    start = a.__array_interface__["data"][0] - root.__array_interface__["data"][0] + used_bytes
+    start = -(-start // mmap.PAGESIZE) * mmap.PAGESIZE
+    if start < len(buf):
+        buf.madvise(mmap.MADV_DONTNEED, start, len(buf) - start)
+    return True
+
+
 # -- known marker sets: stick-figure edges for drawing ------------------------------------
 SKELETONS: dict[str, list[tuple[str, str]]] = {
     # the 14-marker Pro Reflex set of the thesis (and of `dance synth ymca`)
@@ -233,7 +278,10 @@ def write_markers(table: MarkerTable, path: str | os.PathLike) -> None:
         {_META_KEY: json.dumps(meta, sort_keys=True).encode()}
     )
     frames, times = table.frames, table.time
-    with pq.ParquetWriter(path, schema, compression="zstd") as writer:
+    # dictionary encoding only where values repeat (status codes): on coordinates it is
+    # tried and abandoned page after page, a quarter of the write time for nothing
+    status_columns = [f"{n} status" for n in table.names]
+    with pq.ParquetWriter(path, schema, compression="zstd", use_dictionary=status_columns) as writer:
         for lo in range(0, max(table.n_frames, 1), ROW_GROUP):
             hi = min(lo + ROW_GROUP, table.n_frames)
             xyz = np.ascontiguousarray(table.positions[lo:hi].reshape(hi - lo, -1).T)  # (3M, rows)
@@ -243,8 +291,8 @@ def write_markers(table: MarkerTable, path: str | os.PathLike) -> None:
             writer.write_table(pa.Table.from_arrays(arrays, schema=schema))
 
 
-def read_markers(path: str | os.PathLike) -> MarkerTable:
-    """Read a table written by ``write_markers`` (or any Parquet with ``<name> X/Y/Z``)."""
+def _open_markers(path: str | os.PathLike):
+    """(ParquetFile, its metadata dict, marker names) of a markers file, or ``InputError``."""
     import pyarrow.parquet as pq
 
     path = Path(path)
@@ -253,45 +301,121 @@ def read_markers(path: str | os.PathLike) -> MarkerTable:
     try:
         pf = pq.ParquetFile(path)
         schema = pf.schema_arrow
-        table = pf.read()
     except Exception as exc:  # pyarrow raises many kinds; all mean "not a readable parquet"
         raise InputError(path, f"not a readable Parquet file ({type(exc).__name__})") from None
     meta_raw = (schema.metadata or {}).get(_META_KEY)
-    meta = json.loads(meta_raw) if meta_raw else {}
-    columns = table.column_names
+    try:
+        meta = json.loads(meta_raw) if meta_raw else {}
+    except ValueError:
+        raise InputError(path, "damaged marker metadata (not JSON)") from None
+    if not isinstance(meta, dict):
+        raise InputError(path, "damaged marker metadata (not a JSON object)")
+    columns = schema.names
     names = meta.get("markers")
     if names is None:
         names = []
         for c in columns:
             if c.endswith(" X") and c[:-2] not in names:
                 names.append(c[:-2])
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        raise InputError(path, "damaged marker metadata (markers is not a list of names)")
     missing = [c for c in _column_names(names) if c not in columns]
     if missing:
         raise InputError(path, f"missing column {missing[0]!r}")
-    n = table.num_rows
+    return pf, meta, names
+
+
+def _scatter(block: np.ndarray, columns: list[np.ndarray], rows: int = 2048) -> None:
+    """``block[:, k] = columns[k]``, a few thousand rows at a time: writing whole columns
+    into a wide row-major array misses the cache on every element (six times slower)."""
+    for lo in range(0, len(block), rows):
+        sub = block[lo:lo + rows]
+        for k, col in enumerate(columns):
+            sub[:, k] = col[lo:lo + rows]
+
+
+def marker_names(path: str | os.PathLike) -> list[str]:
+    """The marker names of a markers file (read from its metadata; no data is read)."""
+    return list(_open_markers(path)[2])
+
+
+def read_markers(path: str | os.PathLike, markers: list[str] | None = None, *, step: int = 1) -> MarkerTable:
+    """Read a table written by ``write_markers`` (or any Parquet with ``<name> X/Y/Z``).
+
+    ``markers``: only these (in this order; default: all). ``step``: only every step-th
+    frame (the table's rate is then divided by ``step``, so its times stay right; its frame
+    numbers then count the rows kept), e.g. to draw a long recording.
+    Read a row group at a time straight into the result, so that only the result and one
+    row group are ever held (a whole-file read would hold the data twice).
+    """
+    path = Path(path)
+    pf, meta, names = _open_markers(path)
+    if markers is not None:
+        unknown = [m for m in markers if m not in names]
+        if unknown:
+            raise InputError(path, f"no marker {unknown[0]!r} (the file has: {', '.join(names)})")
+        names = list(markers)
+    if not (isinstance(step, int) and step >= 1):
+        raise ValueError(f"step must be a positive integer, got {step!r}")
+    columns = pf.schema_arrow.names
+    with_status = all(f"{name} status" in columns for name in names)
+    wanted = _column_names(names) + ([f"{n} status" for n in names] if with_status else [])
+    if "time" in columns:
+        wanted.append("time")
+    if "frame" in columns:
+        wanted.append("frame")
+    n_all = pf.metadata.num_rows
+    n = -(-n_all // step)
     positions = np.empty((n, len(names), 3), dtype=np.float64)
-    for m, name in enumerate(names):
-        for a, axis in enumerate(AXES):
-            positions[:, m, a] = table.column(f"{name} {axis}").to_numpy(zero_copy_only=False)
-    status = None
-    if all(f"{name} status" in columns for name in names):
-        status = np.empty((n, len(names)), dtype=np.uint8)
-        for m, name in enumerate(names):
-            status[:, m] = table.column(f"{name} status").to_numpy(zero_copy_only=False)
+    status = np.empty((n, len(names)), dtype=np.uint8) if with_status else None
+    first_row: dict[str, float] = {}
+    times = []  # only needed without metadata, to tell the rate
+    lo = 0  # first file row of this row group
+    try:
+        for g in range(pf.metadata.num_row_groups):
+            rg = pf.read_row_group(g, columns=wanted)
+            rows = rg.num_rows
+            take = slice((-lo) % step, rows, step)  # the rows of this group at a multiple of step
+            out = slice(-(-lo // step), -(-(lo + rows) // step))
+            coords = [rg.column(c).to_numpy(zero_copy_only=False)[take] for c in _column_names(names)]
+            _scatter(positions[out].reshape(-1, len(coords)), coords)
+            if status is not None:
+                _scatter(status[out], [rg.column(f"{n} status").to_numpy(zero_copy_only=False)[take] for n in names])
+            if lo == 0 and rows:
+                for c in ("frame", "time"):
+                    if c in rg.column_names:
+                        first_row[c] = rg.column(c)[0].as_py()
+            if meta.get("frequency_hz") is None and "time" in rg.column_names and len(times) < 2:
+                times.append(rg.column("time").to_numpy(zero_copy_only=False))
+            lo += rows
+            del rg
+    except Exception as exc:  # pyarrow: truncated or damaged pages, columns of another type, ...
+        raise InputError(path, f"not a readable Parquet file ({type(exc).__name__})") from None
     freq = meta.get("frequency_hz")
     if freq is None:
-        if "time" not in columns or n < 2:
+        t = np.concatenate(times) if times else np.zeros(0)
+        if len(t) < 2:
             raise InputError(path, "cannot tell the frame rate (no metadata, no time column)")
-        t = table.column("time").to_numpy(zero_copy_only=False)
         freq = float(round(1.0 / np.median(np.diff(t)), 6))
-    first_frame = int(meta.get("first_frame", table.column("frame")[0].as_py() if "frame" in columns and n else 1))
-    events = [Event(str(e["name"]), int(e["frame"]), float(e["time"])) for e in meta.get("events", [])]
+    try:
+        freq = float(freq)
+        first_frame = int(meta.get("first_frame", first_row.get("frame", 1)))
+        time_start = float(meta.get("time_start", first_row.get("time", 0.0)))
+        events = [Event(str(e["name"]), int(e["frame"]), float(e["time"])) for e in meta.get("events", [])]
+    except (KeyError, TypeError, ValueError, OverflowError):
+        raise InputError(path, "damaged marker metadata (rate, first frame, time or events)") from None
+    if not MIN_FREQUENCY_HZ <= freq <= MAX_FREQUENCY_HZ:  # NaN fails too
+        raise InputError(path, f"damaged marker metadata (frame rate {freq!r} Hz)")
+    end = time_start + n_all / freq
+    if not (abs(time_start) <= MAX_TIME_S and abs(end) <= MAX_TIME_S and abs(first_frame) <= MAX_FRAME
+            and all(abs(e.time) <= MAX_TIME_S and abs(e.frame) <= MAX_FRAME for e in events)):
+        raise InputError(path, "damaged marker metadata (times or frame numbers out of range)")
     return MarkerTable(
         positions=positions,
         names=list(names),
-        frequency=float(freq),
+        frequency=freq / step,
         first_frame=first_frame,
-        time_start=float(meta.get("time_start", 0.0)),
+        time_start=time_start,
         events=events,
         status=status,
         subject=meta.get("subject"),

@@ -136,7 +136,11 @@ class Resampler:
                 )
         if not (isinstance(self.lowpass_order, int) and 1 <= self.lowpass_order <= 10):
             raise InputError("lowpass order", f"must be an integer from 1 to 10, got {self.lowpass_order!r}")
-        ratio = Fraction(self.target_hz).limit_denominator(10**6) / Fraction(self.source_hz).limit_denominator(10**6)
+        source, target = (Fraction(v).limit_denominator(10**6) for v in (self.source_hz, self.target_hz))
+        if source == 0 or target == 0:
+            raise InputError("--rate", f"{self.source_hz:g} Hz to {self.target_hz:g} Hz: rates below 1e-6 Hz cannot "
+                             "be resampled exactly")
+        ratio = target / source
         if ratio.numerator > _MAX_FACTOR or ratio.denominator > _MAX_FACTOR:
             raise InputError(
                 "--rate",

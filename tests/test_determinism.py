@@ -1,0 +1,122 @@
+"""Determinism: the same inputs and seed give byte-identical Parquet/CSV/JSON outputs, across
+runs in one process and across processes (with different hash seeds).
+
+The one run-dependent field a report may have is ``created`` (a timestamp); every other
+field must be identical and no other field may hold a timestamp. Training also writes wall
+times: ``timing.json`` and ``summary.json``'s ``wall_seconds`` / ``control_steps_per_second``
+(``RUN_DEPENDENT`` below, the trainer's documented exceptions). ``.rrd`` files are not
+byte-stable (Rerun's chunk ids are made from the clock); their content is compared.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from conftest import RAW
+from test_crash import dance_env, rrd_content
+
+DANCE = [sys.executable, "-m", "imitation.cli"]
+_TIMESTAMP = re.compile(r"\d{4}-\d\d-\d\d[T ]\d\d:\d\d")
+#: summary.json fields that hold wall-clock measurements (documented in imitation/trainer.py)
+RUN_DEPENDENT = {"summary.json": {"created", "wall_seconds", "control_steps_per_second"},
+                 "timing.json": {"created", "wall_seconds"}}
+
+
+def _dance(args: list[str], cwd: Path, hash_seed: int) -> None:
+    out = subprocess.run(DANCE + args, cwd=cwd, env=dance_env(hash_seed), capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-2000:]
+
+
+def _strings(obj, path=""):
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            yield from _strings(v, f"{path}.{k}" if path else k)
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            yield from _strings(v, f"{path}[{i}]")
+    elif isinstance(obj, str):
+        yield path, obj
+
+
+def assert_same_report(a: Path, b: Path, allowed: set[str] = frozenset({"created"})) -> None:
+    """Two JSON reports equal except for ``allowed`` top-level keys; only ``created`` is a timestamp."""
+    ja, jb = json.loads(a.read_text(encoding="utf-8")), json.loads(b.read_text(encoding="utf-8"))
+    differ = {k for k in ja.keys() | jb.keys() if ja.get(k) != jb.get(k)}
+    assert differ <= set(allowed), f"{a.name}: fields that differ between runs: {sorted(differ - set(allowed))}"
+    stamped = [p for p, s in _strings(ja) if _TIMESTAMP.search(s) and p != "created"]
+    assert not stamped, f"{a.name}: timestamps outside 'created': {stamped}"
+
+
+def _compare_dirs(a: Path, b: Path) -> None:
+    names = sorted(p.relative_to(a).as_posix() for p in a.rglob("*") if p.is_file())
+    assert names == sorted(p.relative_to(b).as_posix() for p in b.rglob("*") if p.is_file())
+    for name in names:
+        pa, pb = a / name, b / name
+        if name.endswith(".json"):
+            assert_same_report(pa, pb, RUN_DEPENDENT.get(name, {"created"}) | {"created"})
+        elif name.endswith(".rrd"):
+            assert rrd_content(pa) == rrd_content(pb), name
+        else:
+            assert pa.read_bytes() == pb.read_bytes(), f"{name} differs between runs"
+
+
+def _pipeline_in_process(work: Path) -> None:
+    from mocap.angles import angles_stage
+    from mocap.ingest import ingest
+
+    result = ingest(work / "ymca.tsv", work / "out")
+    angles_stage(result.markers_path, work / "out")
+
+
+@pytest.fixture(scope="module")
+def pipeline_runs(tmp_path_factory) -> list[Path]:
+    """ingest + angles of data/raw/ymca.tsv: twice in this process, twice as `dance` processes
+    (other hash seeds); all at the same paths (reports name their inputs), outputs copied away."""
+    work = tmp_path_factory.mktemp("det")
+    shutil.copy(RAW / "ymca.tsv", work / "ymca.tsv")
+    runs = []
+    for k, how in enumerate(("api", "api", "cli", "cli")):
+        shutil.rmtree(work / "out", ignore_errors=True)
+        if how == "api":
+            _pipeline_in_process(work)
+        else:
+            _dance(["ingest", str(work / "ymca.tsv"), "--out", str(work / "out")], work, hash_seed=k)
+            _dance(["angles", str(work / "out" / "ymca.markers.parquet")], work, hash_seed=k + 10)
+        runs.append(shutil.copytree(work / "out", work / f"run{k}"))
+    return runs
+
+
+@pytest.mark.parametrize("pair", [(0, 1), (0, 2), (2, 3)], ids=["same-process", "api-vs-cli", "two-processes"])
+def test_ingest_and_angles_outputs_are_identical(pipeline_runs, pair):
+    a, b = (pipeline_runs[i] for i in pair)
+    assert sorted(p.name for p in a.iterdir()) == ["ymca.angles.csv", "ymca.angles.json", "ymca.angles.rrd",
+                                                   "ymca.ingest.json", "ymca.ingest.rrd", "ymca.markers.parquet"]
+    _compare_dirs(a, b)
+
+
+def test_train_outputs_are_identical_across_processes(tmp_path):
+    from imitation.config import load_config
+    from imitation.trainer import train
+
+    args = ["train", "ks", "--epochs", "12", "--detail-every", "5", "--seed", "3", "--out", "run"]
+    dirs = []
+    for k in range(2):
+        cwd = tmp_path / f"p{k}"
+        cwd.mkdir()
+        _dance(args, cwd, hash_seed=100 + k)
+        dirs.append(cwd / "run")
+    train(load_config("ks", epochs=12, seed=3, detail_every=5), tmp_path / "api", progress=False)
+    dirs.append(tmp_path / "api")
+    expected = {"checkpoint.npz", "config.toml", "metrics.csv", "recording.rrd", "summary.json", "timing.json",
+                "epochs/epoch_00000.parquet", "epochs/epoch_00005.parquet", "epochs/epoch_00010.parquet",
+                "epochs/epoch_00011.parquet"}
+    assert {p.relative_to(dirs[0]).as_posix() for p in dirs[0].rglob("*") if p.is_file()} == expected
+    _compare_dirs(dirs[0], dirs[1])
+    _compare_dirs(dirs[0], dirs[2])
