@@ -40,10 +40,59 @@ control step, on the same ``MjModel``/``MjData`` the Python bindings use — bit
 to ``sim.robot.Robot.step`` (tested), without a Python round trip per step. All numbers
 live in preallocated float64 arrays (``EpochLog``); the kernels have one signature.
 
-Variants (``variant = "thesis"`` is the 2006 scheme) hook in at two places: how the
-priors and likelihoods become λ (``responsibilities``) and how λ becomes the learning
-signals (``learning_responsibilities`` and the RP target in ``_learn``). Batch learning
-would sum ``g`` over an epoch instead of applying it after every step (``_learn``).
+Variants (``ArchitectureSpec.variant``; ``VARIANT_SCHEMES`` says what each switches on):
+
+    variant      RP target     conscience   annealed σ   temporal prior
+    thesis       λ̃ − p          –            –            –            (2006, bit for bit)
+    posterior    λ − p          –            –            –
+    likelihood   l/Σl − p       –            –            –
+    conscience   λ − p          yes          –            –
+    anneal       λ − p          yes          yes          –            (the default)
+    hmm          λ − p          yes          yes          yes
+
+They keep every network, the command (5.5), the feedback error (5.4) and the λ̃ gating
+of the forward and inverse models as they are and change only how λ is formed and what
+the predictor learns:
+
+* RP target (step 5). ``thesis``: λ̃^i − p^i, the error-proportioned responsibility. Its P
+  boost makes the current winner's target ≈ 1 and every other module's ≈ 0 whatever the
+  context, so p copies a collapse and a losing module's prior sinks towards 0, where
+  log p locks it out of (5.3) for good. ``posterior``: λ_t^i − p^i — the predictor
+  "is trained to approximate the final responsibility estimate" (Haruno et al. 2001), as
+  the mixing proportions in the M-step of EM for a mixture: p^i(y) → E[λ^i | y].
+  ``likelihood``: l_t^i / Σ_j l_t^j − p^i, the evidence of the forward models alone.
+* Conscience (DeSieno 1988; the load balancing of mixtures of experts): each module's
+  usage f^i, an exponential moving average of its λ over the learning steps (rate
+  η = ``usage_rate`` per step, f^i = 1/n at the start), scales its prior,
+
+      λ_t^i = p_t^i (n f^i)^(−β) l_t^i / Σ_j p_t^j (n f^j)^(−β) l_t^j ,      β = ``balance``.
+
+  The factor is mild while the modules share (two modules used 1/3 and 2/3 of the time,
+  β = 0.5: 1.22 against 0.87) and grows without bound for a starved module (f^i → 0), so
+  no module can take every step of every movement. It mixes the command too (λ is λ).
+  With the ``posterior`` target the predictor learns which module each context ended up
+  with and keeps it: the split is made, and held, through the context.
+* Annealed σ: σ_e = σ + (σ_0 − σ) e^(−e/τ) in epoch e (σ_0 = ``sigma_start``, τ =
+  ``sigma_epochs``). While σ_e > σ the likelihoods discriminate less, so the priors and
+  the conscience divide the modules by context before small early differences between
+  the forward models decide it; σ_e → σ, the configured value.
+* Temporal prior (hidden-Markov MOSAIC, Haruno et al. 2003): λ_{t−1} as a second prior
+  with switching probability α = ``switch_prior``,
+
+      λ_t^i ∝ p_t^i (n f^i)^(−β) π_t^i l_t^i ,   π_t^i = (1 − α) λ_{t−1}^i + α / n   (π_0 = 1/n),
+
+  which damps switches between modules that predict equally well.
+
+Normalising the priors across modules (p^i / Σ_j p^j) is no variant: the common factor
+cancels in (5.3), so λ would not change.
+
+State that outlives an epoch (the usages f^i and the epoch count e of the annealing)
+is kept at the end of the weight vector (``ArchitectureSpec.n_state`` entries, 0 for the
+variants without it), so whatever copies, checkpoints or resumes the weights carries it;
+it changes only while learning (action generation uses it frozen). ``rp_input =
+"context+state"`` gives the predictors [y_t, x_t] instead of y_t. ``learning = "batch"``
+(thesis ch. 9) sums the weight changes g of an epoch and applies them after its last
+step instead of after every step.
 """
 
 from __future__ import annotations
@@ -66,17 +115,50 @@ from .networks import NetShape, elman_backward, elman_forward, n_params
 __all__ = [
     "COUPLINGS",
     "VARIANTS",
+    "VARIANT_SCHEMES",
+    "LEARNING_MODES",
+    "RP_INPUTS",
+    "Scheme",
     "ArchitectureSpec",
     "Plant",
     "EpochLog",
     "responsibilities",
     "learning_responsibilities",
+    "posterior",
+    "epoch_sigma",
     "run_epoch",
     "Imitator",
 ]
 
 COUPLINGS = ("paired", "efference")
-VARIANTS = ("thesis",)
+LEARNING_MODES = ("online", "batch")
+RP_INPUTS = ("context", "context+state")
+
+# what the responsibility predictor is trained towards (see the module docstring)
+RPT_LEARNING, RPT_POSTERIOR, RPT_LIKELIHOOD = 0, 1, 2
+RP_TARGETS = ("learning", "posterior", "likelihood")
+
+
+class Scheme(NamedTuple):
+    """The mechanisms a variant switches on (module docstring)."""
+
+    rp_target: int  # RPT_*
+    conscience: bool  # usage balancing (β, η)
+    anneal: bool  # σ annealing (σ_0, τ)
+    temporal: bool  # temporal prior (α)
+    summary: str
+
+
+#: every variant, in the order of the docs; "thesis" is the 2006 scheme
+VARIANT_SCHEMES: dict[str, Scheme] = {
+    "thesis": Scheme(RPT_LEARNING, False, False, False, "2006: RP target λ̃ (error proportion), fixed σ"),
+    "posterior": Scheme(RPT_POSTERIOR, False, False, False, "RP trained towards the final responsibility λ"),
+    "likelihood": Scheme(RPT_LIKELIHOOD, False, False, False, "RP trained towards the likelihoods l/Σl"),
+    "conscience": Scheme(RPT_POSTERIOR, True, False, False, "posterior + usage balancing on λ"),
+    "anneal": Scheme(RPT_POSTERIOR, True, True, False, "conscience + annealed σ"),
+    "hmm": Scheme(RPT_POSTERIOR, True, True, True, "anneal + temporal prior from λ_{t-1} (HMM-MOSAIC)"),
+}
+VARIANTS = tuple(VARIANT_SCHEMES)
 
 # network kinds within a module; network k of module i is row 3·i + kind of the net table
 FWD, INV, RP = 0, 1, 2
@@ -84,8 +166,12 @@ KINDS = ("forward", "inverse", "rp")
 
 # integer parameters of the kernel (ip[...])
 IP_MODULES, IP_JOINTS, IP_DEPTH, IP_COUPLING = 0, 1, 2, 3
+IP_RP_TARGET, IP_CONSCIENCE, IP_ANNEAL, IP_TEMPORAL, IP_RP_STATE, IP_BATCH, IP_STATE = 4, 5, 6, 7, 8, 9, 10
+N_IP = 11
 # float parameters of the kernel (fp[...])
 FP_K, FP_M, FP_SIGMA, FP_P, FP_RATE_FWD, FP_RATE_INV, FP_RATE_RP = 0, 1, 2, 3, 4, 5, 6
+FP_BALANCE, FP_USAGE_RATE, FP_SIGMA_START, FP_SIGMA_EPOCHS, FP_SWITCH = 7, 8, 9, 10, 11
+N_FP = 12
 
 #: smallest prior used in log(p): keeps λ defined when a predictor outputs exactly 0
 _TINY = 1e-300
@@ -112,9 +198,31 @@ class ArchitectureSpec:
     rate_rp: float = 0.01
     bptt_depth: int = 1
     init_std: float = 0.2
+    learning: str = "online"  # "online" (after every step) | "batch" (after every epoch)
+    rp_input: str = "context"  # "context" (y_t) | "context+state" ([y_t, x_t])
+    balance: float = 0.5  # β of the conscience
+    usage_rate: float = 0.01  # η: per-step rate of the usage average f
+    sigma_start: float = 0.5  # σ_0 of the annealing
+    sigma_epochs: float = 1000.0  # τ of the annealing, in epochs
+    switch_prior: float = 0.1  # α of the temporal prior
+
+    @property
+    def scheme(self) -> Scheme:
+        return VARIANT_SCHEMES[self.variant]
 
     def shape(self, kind: int) -> NetShape:
         return (self.forward, self.inverse, self.rp)[kind]
+
+    @property
+    def n_net_params(self) -> int:
+        """Weights and biases of all networks (the start of the weight vector)."""
+        return self.n_modules * sum(n_params(self.shape(k)) for k in (FWD, INV, RP))
+
+    @property
+    def n_state(self) -> int:
+        """Entries after the networks' weights: [epochs learnt, f^1 … f^n], or none."""
+        s = self.scheme
+        return 1 + self.n_modules if (s.conscience or s.anneal) else 0
 
     def net_table(self) -> np.ndarray:
         """int64 (3n, 4): offset in ``w``, n_in, n_hidden, n_out of every network."""
@@ -129,23 +237,43 @@ class ArchitectureSpec:
 
     @property
     def n_params(self) -> int:
-        return self.n_modules * sum(n_params(self.shape(k)) for k in (FWD, INV, RP))
+        """Length of the weight vector: the networks' weights, then ``n_state``."""
+        return self.n_net_params + self.n_state
 
     def init_weights(self, seed: int) -> np.ndarray:
-        """All weights and biases from N(0, init_std), module by module (fwd, inv, RP)."""
+        """All weights and biases from N(0, init_std), module by module (fwd, inv, RP).
+
+        The state entries start at epoch 0 with equal usages f^i = 1/n.
+        """
         rng = np.random.default_rng(seed)
-        return rng.normal(0.0, self.init_std, size=self.n_params)
+        w = rng.normal(0.0, self.init_std, size=self.n_net_params)
+        if self.n_state:
+            w = np.concatenate([w, [0.0], np.full(self.n_modules, 1.0 / self.n_modules)])
+        return w
 
     def iparams(self) -> np.ndarray:
-        ip = np.zeros(4, dtype=np.int64)
+        s = self.scheme
+        ip = np.zeros(N_IP, dtype=np.int64)
         ip[IP_MODULES] = self.n_modules
         ip[IP_JOINTS] = self.n_joints
         ip[IP_DEPTH] = self.bptt_depth
         ip[IP_COUPLING] = COUPLINGS.index(self.coupling)
+        ip[IP_RP_TARGET] = s.rp_target
+        ip[IP_CONSCIENCE] = int(s.conscience)
+        ip[IP_ANNEAL] = int(s.anneal)
+        ip[IP_TEMPORAL] = int(s.temporal)
+        ip[IP_RP_STATE] = RP_INPUTS.index(self.rp_input)
+        ip[IP_BATCH] = LEARNING_MODES.index(self.learning)
+        ip[IP_STATE] = self.n_net_params if self.n_state else -1
         return ip
 
     def fparams(self) -> np.ndarray:
-        fp = np.zeros(7, dtype=np.float64)
+        fp = np.zeros(N_FP, dtype=np.float64)
+        fp[FP_BALANCE] = self.balance
+        fp[FP_USAGE_RATE] = self.usage_rate
+        fp[FP_SIGMA_START] = self.sigma_start
+        fp[FP_SIGMA_EPOCHS] = self.sigma_epochs
+        fp[FP_SWITCH] = self.switch_prior
         fp[FP_K] = self.feedback_gain
         fp[FP_M] = self.output_gain
         fp[FP_SIGMA] = self.sigma
@@ -335,11 +463,16 @@ def _backprop(w, g, nets, k, t, depth, log, err, scale, d_h, d_prev):
 
 
 @numba.njit(cache=True)
-def _learn(w, g, nets, ip, fp, t, log, err, d_h, d_prev):
-    """(5.6) online learning of every network from step t's errors (x_{t+1} is known)."""
+def _learn(w, g, nets, ip, fp, t, log, err, d_h, d_prev, lik):
+    """(5.6) learning of every network from step t's errors (x_{t+1} is known).
+
+    Online (the thesis) applies the change after the step; ``batch`` only sums it in ``g``
+    (``run_epoch`` applies the sum after the epoch). ``lik`` = l_t / Σ l_t (``likelihood``).
+    """
     n, nj, depth = ip[IP_MODULES], ip[IP_JOINTS], ip[IP_DEPTH]
     M = fp[FP_M]
     lam_l = log.lam_learn[t]
+    rp_target = ip[IP_RP_TARGET]
     for i in range(n):
         # forward model: error x_{t+1} − x̂_{t+1}^i, gated by λ̃^i
         for j in range(nj):
@@ -349,13 +482,70 @@ def _learn(w, g, nets, ip, fp, t, log, err, d_h, d_prev):
         for j in range(nj):
             err[j] = log.u_fb[t + 1, j] / (2.0 * M)
         _backprop(w, g, nets, 3 * i + INV, t, depth, log, err, fp[FP_RATE_INV] * lam_l[i], d_h, d_prev)
-        # responsibility predictor: error λ̃^i − p^i, not multiplied by λ again
-        err[0] = lam_l[i] - log.p[t, i]
+        # responsibility predictor, not multiplied by λ again: thesis λ̃^i − p^i;
+        # posterior λ^i − p^i; likelihood l^i/Σl − p^i
+        if rp_target == RPT_POSTERIOR:
+            err[0] = log.lam[t, i] - log.p[t, i]
+        elif rp_target == RPT_LIKELIHOOD:
+            err[0] = lik[i] - log.p[t, i]
+        else:
+            err[0] = lam_l[i] - log.p[t, i]
         _backprop(w, g, nets, 3 * i + RP, t, depth, log, err, fp[FP_RATE_RP], d_h, d_prev)
-    # online: apply now (batch learning would keep summing g over the epoch)
-    for q in range(w.shape[0]):
+    if ip[IP_BATCH] == 0:  # online: apply now
+        _apply(w, g)
+
+
+@numba.njit(cache=True)
+def _apply(w, g):
+    for q in range(g.shape[0]):
         w[q] += g[q]
         g[q] = 0.0
+
+
+@numba.njit(cache=True)
+def _priors(ip, fp, w, t, log, a):
+    """log of the priors of (5.3) for a variant: log p_t^i − β log(n f^i) + log π_t^i.
+
+    The conscience term (usages f^i in ``w`` at ``ip[IP_STATE] + 1``) when on; the
+    temporal prior π_t^i = (1 − α) λ_{t−1}^i + α/n from t = 1 when on.
+    """
+    n = ip[IP_MODULES]
+    beta, alpha = fp[FP_BALANCE], fp[FP_SWITCH]
+    usage = ip[IP_STATE] + 1
+    for i in range(n):
+        v = math.log(max(log.p[t, i], _TINY))
+        if ip[IP_CONSCIENCE]:
+            v -= beta * math.log(max(n * w[usage + i], _TINY))
+        if ip[IP_TEMPORAL] and t > 0:
+            v += math.log(max((1.0 - alpha) * log.lam[t - 1, i] + alpha / n, _TINY))
+        a[i] = v
+
+
+@numba.njit(cache=True)
+def posterior(log_prior, pred_sq, have_prediction, sigma, lam):
+    """(5.2)+(5.3) from log priors: λ^i ∝ exp(log_prior^i − |x − x̂^i|²/2σ²), max subtracted."""
+    n = log_prior.shape[0]
+    top = -np.inf
+    for i in range(n):
+        a = log_prior[i]
+        if have_prediction:
+            a -= pred_sq[i] / (2.0 * sigma * sigma)
+        lam[i] = a
+        if a > top:
+            top = a
+    total = 0.0
+    for i in range(n):
+        lam[i] = math.exp(lam[i] - top)
+        total += lam[i]
+    for i in range(n):
+        lam[i] /= total
+
+
+def epoch_sigma(spec: "ArchitectureSpec", epochs_learnt: float) -> float:
+    """σ of an epoch: the configured σ, or annealed σ + (σ_0 − σ) e^(−e/τ) (``anneal``, ``hmm``)."""
+    if not spec.scheme.anneal:
+        return spec.sigma
+    return spec.sigma + (spec.sigma_start - spec.sigma) * math.exp(-epochs_learnt / spec.sigma_epochs)
 
 
 @numba.njit(cache=True)
@@ -363,31 +553,45 @@ def run_epoch(w, g, nets, ip, fp, targets, targets_rad, context, plant, log, lea
     """One epoch from the robot's current (reset) state; fills ``log``; learns if ``learn``.
 
     ``targets`` (T, J) scaled x'_t and ``targets_rad`` the same in radians (θ'_t, the
-    target for t + 1); ``context`` (T, C) one-hot y_t. ``feedforward = 0`` switches the
-    modules off (u = u_fb: the feedback controller alone, the baseline). The networks'
-    memories start cleared (zeros).
+    target for t + 1); ``context`` (T, C) the predictors' input y_t. ``feedforward = 0``
+    switches the modules off (u = u_fb: the feedback controller alone, the baseline). The
+    networks' memories start cleared (zeros). The variant's state (end of ``w``) changes
+    only when learning: usages after every step, the epoch count after the epoch.
     """
     n, nj = ip[IP_MODULES], ip[IP_JOINTS]
     coupling = ip[IP_COUPLING]
+    thesis_priors = ip[IP_CONSCIENCE] == 0 and ip[IP_TEMPORAL] == 0
+    state = ip[IP_STATE]
     K, M, sigma = fp[FP_K], fp[FP_M], fp[FP_SIGMA]
+    if ip[IP_ANNEAL]:  # σ_e = σ + (σ_0 − σ) e^(−e/τ), e = epochs learnt so far
+        sigma = sigma + (fp[FP_SIGMA_START] - sigma) * math.exp(-w[state] / fp[FP_SIGMA_EPOCHS])
+    eta = fp[FP_USAGE_RATE]
     steps = targets.shape[0]
+    nc = context.shape[1]
     size = max(nets[:, 1].max(), nets[:, 2].max(), nets[:, 3].max())
     h_tmp = np.empty(size)
     y_tmp = np.empty(size)
     err = np.empty(size)
     d_h = np.empty(size)
     d_prev = np.empty(size)
+    log_prior = np.empty(n)
+    lik = np.zeros(n)
+    ones = np.ones(n)
     log.hidden[:, 0, :] = 0.0  # memories cleared
+    if ip[IP_BATCH]:
+        g[:] = 0.0
     for j in range(nj):
         log.theta[0, j] = plant.qpos[plant.qpos_index[j]]
         log.x[0, j] = (log.theta[0, j] - plant.lower[j]) / plant.span[j]
         log.u_fb[0, j] = 0.0  # u_fb,0 = 0
     for t in range(steps):
         x_t = log.x[t]
-        # responsibility predictors: p_t^i = RP_i(y_t)
+        # responsibility predictors: p_t^i = RP_i(y_t) (or RP_i([y_t, x_t]))
         for i in range(n):
             k = 3 * i + RP
-            log.inputs[k, t, : context.shape[1]] = context[t]
+            log.inputs[k, t, :nc] = context[t]
+            if ip[IP_RP_STATE]:
+                log.inputs[k, t, nc : nc + nj] = x_t
             _activate(w, nets, k, t, log, h_tmp, y_tmp)
             log.p[t, i] = y_tmp[0]
         # inverse models: u_t^i = M(2·INV_i([x_t, x'_t]) − 1)
@@ -398,8 +602,15 @@ def run_epoch(w, g, nets, ip, fp, targets, targets_rad, context, plant, log, lea
             _activate(w, nets, k, t, log, h_tmp, y_tmp)
             for j in range(nj):
                 log.u_mod[t, i, j] = M * (2.0 * y_tmp[j] - 1.0)
-        # (5.2) likelihoods of the predictions made at t − 1, (5.3) λ_t
-        responsibilities(log.p[t], log.pred_sq[max(t - 1, 0)], t > 0, sigma, log.lam[t])
+        # (5.2) likelihoods of the predictions made at t − 1, (5.3) λ_t (with the variant's priors)
+        pred_prev = log.pred_sq[max(t - 1, 0)]
+        if thesis_priors:
+            responsibilities(log.p[t], pred_prev, t > 0, sigma, log.lam[t])
+        else:
+            _priors(ip, fp, w, t, log, log_prior)
+            posterior(log_prior, pred_prev, t > 0, sigma, log.lam[t])
+        if ip[IP_RP_TARGET] == RPT_LIKELIHOOD:
+            responsibilities(ones, pred_prev, t > 0, sigma, lik)
         # (5.5) u_t = u_fb,t + Σ_i λ_t^i u_t^i
         for j in range(nj):
             u = log.u_fb[t, j]
@@ -431,7 +642,15 @@ def run_epoch(w, g, nets, ip, fp, targets, targets_rad, context, plant, log, lea
         # (5.6) learning, gated by λ̃_t = the error proportion of thesis §6.4.4 (learning only)
         learning_responsibilities(log.lam[t], fp[FP_P], log.lam_learn[t])
         if learn:
-            _learn(w, g, nets, ip, fp, t, log, err, d_h, d_prev)
+            if ip[IP_CONSCIENCE]:  # usage f^i ← f^i + η(λ_t^i − f^i)
+                for i in range(n):
+                    w[state + 1 + i] += eta * (log.lam[t, i] - w[state + 1 + i])
+            _learn(w, g, nets, ip, fp, t, log, err, d_h, d_prev, lik)
+    if learn:
+        if ip[IP_BATCH]:  # batch: the summed changes of the epoch, applied once
+            _apply(w, g)
+        if state >= 0:
+            w[state] += 1.0
 
 
 # -------------------------------------------------------------------------------- API
@@ -443,7 +662,8 @@ class Imitator:
     ``weights`` (``spec.n_params`` float64) are changed in place when learning. Each
     epoch resets the robot to ``targets.initial`` (zero velocities, fresh MuJoCo state)
     and clears the networks' memories, so an epoch depends only on the weights.
-    ``epoch(learn=False)`` is the action-generation mode (thesis §5.5).
+    ``epoch(learn=False)`` is the action-generation mode (thesis §5.5). The variants'
+    state (usages, epoch count) is the tail of ``weights``: copy the weights, copy it.
     """
 
     def __init__(self, spec: ArchitectureSpec, robot, targets, weights: np.ndarray):
@@ -456,12 +676,26 @@ class Imitator:
         self._plant = Plant.of(robot)
         self._targets_rad = np.ascontiguousarray(targets.angles, dtype=np.float64)
         self._targets_scaled = np.ascontiguousarray(robot.scale(targets.angles))
-        self._context = np.ascontiguousarray(targets.one_hot())
+        self._context = np.ascontiguousarray(targets.context_signal())
         self.log = EpochLog.empty(spec, targets.steps)
 
     @property
     def targets_scaled(self) -> np.ndarray:
         return self._targets_scaled
+
+    @property
+    def usage(self) -> np.ndarray | None:
+        """The conscience's usages f^i (a copy), or None for variants without one."""
+        if not self.spec.scheme.conscience:
+            return None
+        start = self.spec.n_net_params + 1
+        return self.weights[start : start + self.spec.n_modules].copy()
+
+    @property
+    def sigma(self) -> float:
+        """σ of the next epoch (annealed for ``anneal``/``hmm``)."""
+        learnt = self.weights[self.spec.n_net_params] if self.spec.n_state else 0.0
+        return epoch_sigma(self.spec, float(learnt))
 
     def epoch(self, learn: bool = True, feedforward: bool = True) -> EpochLog:
         """Run one epoch; returns ``self.log`` (overwritten by the next epoch)."""

@@ -249,6 +249,40 @@ def video(run_dir: Path, epoch: str, out: Path | None, size: str) -> None:
     _echo_summary(video_command(run_dir, epoch, out, size).summary_lines())
 
 
+@main.command("compare")
+@click.argument("experiment", metavar="EXPERIMENT|CONFIG.toml")
+@click.option("--variants", required=True, metavar="A,B,...",
+              help="Variants to compare (thesis, posterior, likelihood, conscience, anneal, hmm); an item may add "
+                   "settings of its own with '+', e.g. anneal+modules=6 or anneal+context=constant.")
+@click.option("--seeds", type=click.IntRange(min=1), default=5, show_default=True, metavar="N",
+              help="Seeds 0 ... N-1 of every variant.")
+@click.option("--epochs", type=click.IntRange(min=1), default=None, metavar="E",
+              help="Epochs of every run  [default: the experiment's]")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None, metavar="DIR",
+              help="Folder for runs/, logs/, compare.csv and report.md  [default: compare/<experiment>]")
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
+              help="Override a config value of every run by its dotted key (repeatable).")
+@click.option("--jobs", type=click.IntRange(1, 2), default=1, show_default=True,
+              help="Trainings at once (1 or 2).")
+@click.option("--no-rrd", is_flag=True, help="Do not write each run's recording.rrd.")
+@click.option("--no-figures", is_flag=True, help="Do not run `dance analyze` on each run.")
+def compare(experiment: str, variants: str, seeds: int, epochs: int | None, out: Path | None, sets: tuple[str, ...],
+            jobs: int, no_rrd: bool, no_figures: bool) -> None:
+    """Train a table of variants x seeds and compare them.
+
+    Every run is a real `dance train` into DIR/runs/<variant>-s<seed>/. Writes
+    DIR/compare.csv (one row per run, every summary number) and DIR/report.md (median
+    and interquartile range per variant, which hypotheses hold, the learnt context ->
+    module assignment of every seed, links to the runs' figures). Rerunning the same
+    command skips finished runs and resumes killed ones.
+    """
+    from imitation.compare import compare_command
+
+    result = compare_command(experiment, variants, seeds, epochs=epochs, out=out, sets=sets, jobs=jobs,
+                             rrd=not no_rrd, figures=not no_figures)
+    _echo_summary(result.summary_lines())
+
+
 def _echo_summary(lines: list[str]) -> None:
     for line in lines:
         click.echo(line)

@@ -27,7 +27,7 @@ from typing import Any, Mapping, Sequence, get_args, get_origin, get_type_hints
 from mocap.files import InputError
 from sim.joints import JOINT_NAMES, joint
 
-from .architecture import COUPLINGS, VARIANTS, ArchitectureSpec
+from .architecture import COUPLINGS, LEARNING_MODES, RP_INPUTS, VARIANT_SCHEMES, VARIANTS, ArchitectureSpec
 from .metrics import HypothesisThresholds
 from .networks import parse_shape
 
@@ -40,6 +40,7 @@ __all__ = [
     "ExperimentConfig",
     "TARGET_SOURCES",
     "LEARNING_MODES",
+    "CONTEXT_SIGNALS",
     "experiment_names",
     "load_config",
     "resolve",
@@ -48,7 +49,8 @@ __all__ = [
 ]
 
 TARGET_SOURCES = ("ks", "cheerleader", "angles")
-LEARNING_MODES = ("online",)
+CONTEXT_SIGNALS = ("movements", "constant")
+MAX_MOVEMENT_STEPS = 100_000
 MAX_MODULES = 64
 MAX_HIDDEN = 1024
 MAX_EPOCHS = 1_000_000
@@ -74,6 +76,8 @@ class TargetsSection:
     source: str = "ks"
     path: str = ""
     raw: str = ""
+    movement_steps: tuple[int, ...] = ()  # scripted sources: steps of each movement (empty: the script's)
+    context: str = "movements"  # the predictors' input: "movements" (one-hot) | "constant" (the control)
 
 
 @dataclass(frozen=True)
@@ -82,7 +86,7 @@ class ArchitectureSection:
 
     modules: int = 2
     coupling: str = "paired"  # "paired" (own inverse command) | "efference" (total command)
-    variant: str = "thesis"
+    variant: str = "anneal"  # the responsibility scheme (architecture.VARIANT_SCHEMES); "thesis" = 2006
     learning: str = "online"
     feedback_gain: float = 2.0  # K (1/s): u_fb = K(θ' − θ)
     output_gain: float = 2.0  # M (rad/s): inverse outputs span [−M, M]
@@ -97,6 +101,13 @@ class ArchitectureSection:
     inverse_net: str = ""  # default 2J-J-J
     rp_net: str = ""  # default C-C-1 (C = number of contexts)
     init_std: float = 0.2  # initial weights ~ N(0, init_std)
+    # variants (imitation/architecture.py): which scheme, and its parameters (used by the variants named)
+    rp_input: str = "context"  # "context" (thesis) | "context+state": the predictors also see x_t
+    balance: float = 0.5  # β, strength of the usage-balancing conscience (conscience, anneal, hmm)
+    usage_rate: float = 0.01  # η, per-step rate of each module's usage average (conscience, anneal, hmm)
+    sigma_start: float = 0.5  # σ_0, σ in the first epoch, annealed towards sigma (anneal, hmm)
+    sigma_epochs: float = 1000.0  # τ (epochs), time constant of the annealing (anneal, hmm)
+    switch_prior: float = 0.1  # α, switching probability of the temporal prior (hmm)
 
 
 @dataclass(frozen=True)
@@ -247,7 +258,7 @@ def _type_name(tp) -> str:
     if tp is str:
         return "a string"
     if origin is tuple:
-        return "a list of joint names"
+        return "a list of integers" if get_args(tp)[0] is int else "a list of joint names"
     if origin is dict:
         return "a table of joint = angle (radians)"
     args = [a for a in get_args(tp) if a is not type(None)]
@@ -284,7 +295,8 @@ def _coerce(value: Any, tp, key: str, label: str, line: int | None = None) -> An
             raise bad()
         return value
     if origin is tuple:
-        if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+        item = get_args(tp)[0]
+        if not isinstance(value, (list, tuple)) or not all(isinstance(v, item) and not isinstance(v, bool) for v in value):
             raise bad()
         return tuple(value)
     if origin is dict:
@@ -312,6 +324,8 @@ def _parse_text(text: str, tp, key: str, label: str) -> Any:
     if origin is tuple:
         if text.startswith("["):
             value = _toml_value(text, key, label)
+        elif get_args(tp)[0] is int:
+            value = _toml_value(f"[{text}]", key, label, tp) if text else []
         else:
             value = [t.strip() for t in text.split(",") if t.strip()]
         return _coerce(value, tp, key, label)
@@ -391,11 +405,30 @@ def _validate(config: ExperimentConfig, label: str, text: str = "") -> None:
         fail("targets.source", f"must be one of {', '.join(TARGET_SOURCES)}, got {t.source!r}")
     if t.source == "angles" and not t.path:
         fail("targets.path", "must name the joint-angle CSV when targets.source = \"angles\"")
+    if t.context not in CONTEXT_SIGNALS:
+        fail("targets.context", f"must be one of {', '.join(CONTEXT_SIGNALS)}, got {t.context!r}")
+    if t.movement_steps:
+        if t.source not in TARGET_SOURCES[:2]:
+            fail("targets.movement_steps", f"only applies to the scripted sources ({', '.join(TARGET_SOURCES[:2])}); "
+                                           "captured angles have their own lengths")
+        for k in t.movement_steps:
+            if not 4 <= k <= MAX_MOVEMENT_STEPS:
+                fail("targets.movement_steps", f"must list step counts from 4 to {MAX_MOVEMENT_STEPS}, got {k}")
     a = config.architecture
-    choices = {"coupling": COUPLINGS, "variant": VARIANTS, "learning": LEARNING_MODES}
+    choices = {"coupling": COUPLINGS, "variant": VARIANTS, "learning": LEARNING_MODES, "rp_input": RP_INPUTS}
     for key, allowed in choices.items():
         if getattr(a, key) not in allowed:
             fail(f"architecture.{key}", f"must be one of {', '.join(allowed)}, got {getattr(a, key)!r}")
+    for key, low, high, what in (("balance", 0.0, 10.0, "β"), ("usage_rate", 0.0, 1.0, "η")):
+        value = getattr(a, key)
+        if not low <= value <= high:
+            fail(f"architecture.{key}", f"({what}) must be from {low:g} to {high:g}, got {value!r}")
+    if not 0.0 <= a.switch_prior <= 1.0:
+        fail("architecture.switch_prior", f"(α) must be from 0 to 1, got {a.switch_prior!r}")
+    if not a.sigma_start > 0:
+        fail("architecture.sigma_start", f"(σ_0) must be > 0, got {a.sigma_start!r}")
+    if not a.sigma_epochs > 0:
+        fail("architecture.sigma_epochs", f"(τ) must be > 0 epochs, got {a.sigma_epochs!r}")
     if not 1 <= a.modules <= MAX_MODULES:
         fail("architecture.modules", f"must be from 1 to {MAX_MODULES}, got {a.modules}")
     positive = {"output_gain": "M", "sigma": "σ", "init_std": "the initial weights' s.d."}
@@ -439,8 +472,11 @@ def _validate(config: ExperimentConfig, label: str, text: str = "") -> None:
         fail("hypotheses.boundary_tolerance", f"must be an integer from 0 to 1000 (steps), got {h.boundary_tolerance}")
 
 
-def _size_message(text: str, key: str, joints: int, contexts: int) -> str:
+def _size_message(text: str, key: str, joints: int, contexts: int, with_state: bool = False) -> str:
     if key == "rp_net":
+        if with_state:
+            return (f"= {text!r} does not fit {contexts} contexts and {joints} joints (rp_input = \"context+state\"): "
+                    f"it must be '{contexts + joints}-H-1' (H = hidden nodes, e.g. {contexts + joints}-{contexts}-1)")
         return (f"= {text!r} does not fit {contexts} contexts (one-hot movement labels): it must be "
                 f"'{contexts}-H-1' (H = hidden nodes, e.g. {contexts}-{contexts}-1)")
     return (f"= {text!r} does not fit {joints} active joints: it must be '{2 * joints}-H-{joints}' "
@@ -457,13 +493,15 @@ def resolve(config: ExperimentConfig, n_contexts: int) -> ExperimentConfig:
     """
     a = config.architecture
     j = len(config.robot.active)
-    expected = {"forward_net": (2 * j, j, j), "inverse_net": (2 * j, j, j), "rp_net": (n_contexts, n_contexts, 1)}
+    rp_in = n_contexts + (j if a.rp_input == "context+state" else 0)
+    expected = {"forward_net": (2 * j, j, j), "inverse_net": (2 * j, j, j), "rp_net": (rp_in, n_contexts, 1)}
     nets = {}
     for key, (n_in, hidden, n_out) in expected.items():
         text = getattr(a, key) or f"{n_in}-{hidden}-{n_out}"
         shape = parse_shape(text)
         if (shape.n_in, shape.n_out) != (n_in, n_out):
-            raise InputError(config.source, f"architecture.{key} {_size_message(text, key, j, n_contexts)}")
+            raise InputError(config.source, f"architecture.{key} "
+                                            f"{_size_message(text, key, j, n_contexts, a.rp_input != 'context')}")
         nets[key] = str(shape)
     rate = a.learning_rate
     resolved = replace(
@@ -497,6 +535,13 @@ def architecture_spec(config: ExperimentConfig, n_contexts: int) -> Architecture
         rate_rp=a.learning_rate_rp,
         bptt_depth=a.bptt_depth,
         init_std=a.init_std,
+        learning=a.learning,
+        rp_input=a.rp_input,
+        balance=a.balance,
+        usage_rate=a.usage_rate,
+        sigma_start=a.sigma_start,
+        sigma_epochs=a.sigma_epochs,
+        switch_prior=a.switch_prior,
     )
 
 

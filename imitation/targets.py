@@ -32,7 +32,7 @@ are the lead-in and are dropped; the robot starts at the first remaining pose.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -57,16 +57,29 @@ class Targets:
     initial: np.ndarray  # (J,) radians, the pose at t = 0
     context: np.ndarray  # (T,) int64 index into labels
     labels: tuple[str, ...]
+    #: what the responsibility predictors are given: "movements" (one-hot y_t) or "constant"
+    signal: str = "movements"
 
     @property
     def steps(self) -> int:
         return int(self.angles.shape[0])
 
     def one_hot(self) -> np.ndarray:
-        """(T, C) float64 context vectors y_t."""
+        """(T, C) float64 one-hot movement vectors (the true context of every step)."""
         out = np.zeros((self.steps, len(self.labels)))
         out[np.arange(self.steps), self.context] = 1.0
         return out
+
+    def context_signal(self) -> np.ndarray:
+        """(T, C) the context input y_t of the responsibility predictors.
+
+        "movements": the one-hot movement (thesis §5.2.3). "constant": the same vector
+        (1/C, …, 1/C) at every step — the control that carries no information about the
+        movement, while the metrics still score against the true movements.
+        """
+        if self.signal == "constant":
+            return np.full((self.steps, len(self.labels)), 1.0 / len(self.labels))
+        return self.one_hot()
 
 
 @dataclass(frozen=True)
@@ -110,9 +123,19 @@ def scripted_velocities(joints: Sequence[str], movements: Sequence[Movement]) ->
     return np.concatenate(blocks), np.concatenate(context)
 
 
-def scripted_targets(name: str, robot) -> Targets:
-    """Drive ``robot`` (a ``sim.robot.Robot`` over the script's joints) with script ``name``."""
+def scripted_targets(name: str, robot, movement_steps: Sequence[int] = ()) -> Targets:
+    """Drive ``robot`` (a ``sim.robot.Robot`` over the script's joints) with script ``name``.
+
+    ``movement_steps`` (one per movement) stretches or shortens each movement's velocity
+    profile to that many steps, keeping its amplitude (e.g. Ks with 60 and 120 steps for
+    the unequal-length control); empty keeps the script's lengths.
+    """
     joints, movements = SCRIPTS[name]
+    if movement_steps:
+        if len(movement_steps) != len(movements):
+            raise InputError(None, f"targets.movement_steps needs {len(movements)} numbers for the {name} script "
+                                   f"({', '.join(m.label for m in movements)}), got {len(movement_steps)}")
+        movements = tuple(Movement(m.label, int(k), m.profile) for m, k in zip(movements, movement_steps))
     if tuple(robot.joints) != joints:
         raise InputError(None, f"the {name} script moves {', '.join(joints)}; robot.active must list exactly these, "
                                f"in this order (got {', '.join(robot.joints)})")
@@ -192,8 +215,10 @@ def load_targets(config, robot=None) -> Targets:
             from sim.robot import Robot
 
             robot = Robot(config.robot.active, config.robot.fixed)
-        return scripted_targets(t.source, robot)
-    path = Path(t.path)
-    if not path.exists() and t.raw:
-        _produce_angles(path, Path(t.raw))
-    return read_angles_csv(path, config.robot.active)
+        targets = scripted_targets(t.source, robot, t.movement_steps)
+    else:
+        path = Path(t.path)
+        if not path.exists() and t.raw:
+            _produce_angles(path, Path(t.raw))
+        targets = read_angles_csv(path, config.robot.active)
+    return replace(targets, signal=t.context)

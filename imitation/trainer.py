@@ -40,7 +40,7 @@ import numpy as np
 
 from mocap.files import TEMP_PREFIX, InputError, atomic_write_bytes, atomic_write_json, atomic_write_text, safe_name
 
-from .architecture import FWD, INV, RP, ArchitectureSpec, EpochLog, Imitator
+from .architecture import FWD, INV, RP, ArchitectureSpec, EpochLog, Imitator, epoch_sigma
 from .config import ExperimentConfig, architecture_spec, load_config, resolve, to_toml
 from .targets import Targets, load_targets
 
@@ -266,6 +266,7 @@ def load_run(run_dir: str | Path) -> Run:
     targets = Targets(
         str(z["targets_name"]), tuple(str(s) for s in z["targets_joints"]), z["targets_angles"],
         z["targets_initial"], z["targets_context"], tuple(str(s) for s in z["targets_labels"]),
+        config.targets.context,
     )
     if targets.joints != tuple(config.robot.active):
         raise InputError(run_dir / _CHECKPOINT, "checkpoint targets do not match config.toml's robot.active")
@@ -420,6 +421,7 @@ def summarise(run: Run, created: str, wall: float) -> dict:
     last10 = float(col["fb_ratio_mean"][-10:].mean())
     steps = run.epochs_done * run.targets.steps
     hypotheses = _last_epoch_hypotheses(run)
+    usage = run.imitator.usage
     return {
         "experiment": run.config.experiment,
         "variant": run.config.architecture.variant,
@@ -436,6 +438,8 @@ def summarise(run: Run, created: str, wall: float) -> dict:
         "rp_mean": last["rp_mean"],
         "rp_std": last["rp_std"],
         "prediction_error": [last[f"pred_err_{i}"] for i in range(run.spec.n_modules)],
+        "sigma_last_epoch": epoch_sigma(run.spec, run.epochs_done - 1),
+        "usage": None if usage is None else [float(f) for f in usage],
         **hypotheses,
         "wall_seconds": round(wall, 3),
         "control_steps_per_second": round(steps / wall, 1) if wall > 0 else None,

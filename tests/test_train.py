@@ -221,7 +221,7 @@ def test_refuses_an_existing_run_directory(tmp_path):
     ("architecture.inverse_net=8-4", "IN-HIDDEN-OUT"),
     ("architecture.coupling=mosaic", "paired, efference"),
     ("architecture.variant=magic", "must be one of thesis"),
-    ("architecture.nope=1", "unknown key 'architecture.nope'; allowed in architecture: bptt_depth"),
+    ("architecture.nope=1", "unknown key 'architecture.nope'; allowed in architecture: balance, bptt_depth"),
     ("nope.x=1", "unknown key 'nope.x'"),
     ("run.epochs=-3", "epochs must be from 1 to 1000000"),
     ("architecture.forward_net=8-5000-4", "at most 1024 hidden nodes"),

@@ -1,0 +1,463 @@
+"""Tables of variants × seeds: ``dance compare EXPERIMENT --variants A,B --seeds N``.
+
+Every row of the table is a *variant item*: a variant name (``imitation.architecture``'s
+``VARIANTS``), optionally followed by settings that hold for that row only, joined with
+``+``: ``anneal+modules=6``, ``thesis+architecture.learning_rate=0.01``,
+``anneal+context=constant`` (a bare key is looked up in the config's tables, so
+``modules`` is ``architecture.modules``; a piece without ``=`` continues the value before
+it, as in ``anneal+rp_input=context+state+rp_net=6-2-1``). ``--set`` applies to every row.
+
+For each item and seed 0 … N−1 a real ``dance train`` runs in a subprocess (one at a time,
+or two at once with ``--jobs 2``) into ``DIR/runs/<item>-s<seed>/``; its output goes to
+``DIR/logs/<item>-s<seed>.log``. Then
+
+``DIR/compare.csv``  one row per run: item, variant, seed, settings, and every number of
+                     its ``summary.json`` (lists and tables flattened: ``prediction_error_<i>``,
+                     ``H1_holds`` …, ``context_assignment`` as ``label:module`` pairs);
+``DIR/report.md``    per item the median and interquartile range of every metric over the
+                     seeds, which hypotheses hold (in the majority of the seeds), the learnt
+                     context → module assignment of every seed, and links to the runs and
+                     their figures (``dance analyze`` per run, when ``imitation.analysis``
+                     is installed).
+
+Both are written atomically (temporary file + rename), the CSV first. A rerun with the
+same arguments skips finished runs (``summary.json`` present), resumes killed ones from
+their checkpoint (``dance train --resume``) and refuses a run directory that was made
+with other settings. A child dies with the comparison (Linux ``PR_SET_PDEATHSIG``), so a
+killed comparison leaves no orphan training behind.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from mocap.files import InputError, atomic_write_text, safe_name
+
+__all__ = ["RunSpec", "CompareResult", "METRICS", "parse_items", "plan", "compare", "read_table", "report_markdown"]
+
+#: summary.json numbers summarised per item in report.md (name, what it is)
+METRICS: tuple[tuple[str, str], ...] = (
+    ("nmi_winner_context", "H1: NMI of winner and movement"),
+    ("purity", "H1: purity"),
+    ("boundary_f1", "H2: winner changes at movement changes (F1, ±tolerance)"),
+    ("rp_lambda_corr", "H3: correlation of p and λ"),
+    ("rp_context_spread", "H3: spread of p across movements"),
+    ("transitions", "winner changes in the last epoch (counting the first)"),
+    ("tracking_mae_deg", "tracking error, last epoch (°)"),
+    ("feedback_only_mae_deg", "feedback controller alone (°)"),
+    ("feedback_ratio_fall", "feedback ratio, first 10 / last 10 epochs"),
+    ("feedback_ratio_mean", "feedback ratio |u_fb|/|u|, last epoch"),
+    ("rp_mean", "predictor output p, mean"),
+    ("rp_std", "predictor output p, s.d."),
+    ("wall_seconds", "wall time (s)"),
+)
+
+_HYPOTHESES = ("H1", "H2", "H3")
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One cell of the table: an item (variant + row settings) and a seed."""
+
+    item: str
+    variant: str
+    settings: tuple[str, ...]  # KEY=VALUE for load_config, the variant's first
+    seed: int
+
+    @property
+    def name(self) -> str:
+        return f"{safe_name(self.item, 'variant item')}-s{self.seed}"
+
+
+@dataclass
+class CompareResult:
+    dir: Path
+    runs: list[RunSpec]
+    rows: list[dict]
+    ran: int
+    skipped: int
+
+    def summary_lines(self) -> list[str]:
+        return [f"{len(self.runs)} runs ({self.ran} trained or resumed, {self.skipped} already finished)",
+                f"wrote {self.dir / 'compare.csv'} and {self.dir / 'report.md'}"]
+
+
+# ------------------------------------------------------------------------------ planning
+
+
+def _full_key(key: str) -> str:
+    """A row setting's key with its table: ``modules`` → ``architecture.modules``."""
+    from dataclasses import fields
+
+    from .config import _SECTIONS
+
+    if "." in key:
+        return key
+    owners = [name for name, cls in _SECTIONS.items() if key in {f.name for f in fields(cls)}]
+    if len(owners) != 1:
+        where = "no table has it" if not owners else f"it is in {', '.join(owners)}"
+        raise InputError("--variants", f"cannot tell which table {key!r} belongs to ({where}); write TABLE.{key}")
+    return f"{owners[0]}.{key}"
+
+
+def parse_items(text: str) -> list[tuple[str, str, tuple[str, ...]]]:
+    """``"thesis,anneal+modules=6"`` → [(item, variant, settings)], validated names."""
+    from .architecture import VARIANTS
+
+    items = []
+    for raw in text.split(","):
+        item = raw.strip()
+        if not item:
+            continue
+        variant, *extra = [p.strip() for p in item.split("+")]
+        if variant not in VARIANTS:
+            raise InputError("--variants", f"unknown variant {variant!r} in {item!r}; variants are: {', '.join(VARIANTS)}")
+        pairs: list[list[str]] = []
+        for piece in extra:
+            if "=" in piece:
+                pairs.append(piece.split("=", 1))
+            elif pairs:  # a '+' inside a value: rp_input=context+state
+                pairs[-1][1] += "+" + piece
+            else:
+                raise InputError("--variants", f"expected KEY=VALUE after '+' in {item!r}, got {piece!r}")
+        settings = [f"architecture.variant={variant}"]
+        settings += [f"{_full_key(key.strip())}={value.strip()}" for key, value in pairs]
+        items.append((item, variant, tuple(settings)))
+    if not items:
+        raise InputError("--variants", "give at least one variant, e.g. --variants thesis,anneal")
+    names = [safe_name(i[0], "variant item") for i in items]
+    if len(set(names)) != len(names):
+        raise InputError("--variants", f"lists the same variant item twice: {text!r}")
+    return items
+
+
+def plan(experiment: str, variants: str, seeds: int, epochs: int | None = None,
+         sets: Sequence[str] = ()) -> list[RunSpec]:
+    """Every run of the table, each config validated now (``InputError`` before any work)."""
+    from .config import load_config
+
+    if not 1 <= seeds <= 1000:
+        raise InputError("--seeds", f"must be from 1 to 1000, got {seeds}")
+    runs = []
+    for item, variant, settings in parse_items(variants):
+        for seed in range(seeds):
+            every = (*settings, *sets)
+            load_config(experiment, every, epochs=epochs, seed=seed)
+            runs.append(RunSpec(item, variant, tuple(every), seed))
+    return runs
+
+
+# ------------------------------------------------------------------------------- running
+
+
+def _expected_config(experiment: str, run: RunSpec, epochs: int | None):
+    from .config import load_config, resolve
+    from .targets import load_targets
+
+    config = load_config(experiment, run.settings, epochs=epochs, seed=run.seed)
+    return resolve(config, len(load_targets(config).labels))
+
+
+def _state(run_dir: Path) -> str:
+    """"done" (summary.json), "partial" (a checkpoint to resume), "empty" (nothing usable) or "new"."""
+    if (run_dir / "summary.json").is_file():
+        return "done"
+    if (run_dir / "checkpoint.npz").is_file():
+        return "partial"
+    return "empty" if run_dir.exists() else "new"
+
+
+def _check_same_settings(run_dir: Path, expected) -> None:
+    from dataclasses import replace
+
+    from .config import load_config
+
+    if not (run_dir / "config.toml").is_file():
+        return
+    found = load_config(run_dir / "config.toml")
+    found = replace(found, run=replace(found.run, rrd=expected.run.rrd))  # a recording more or less is no other run
+    if found != expected:
+        raise InputError(run_dir, "was made with other settings than this comparison's (another --epochs, --set "
+                                  "or experiment); choose another --out or delete it")
+
+
+def _pdeathsig() -> None:  # pragma: no cover - runs in the child
+    """Ask Linux to kill this child when the comparison dies (no orphan trainings)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def _command(experiment: str, run: RunSpec, run_dir: Path, epochs: int | None, state: str, rrd: bool) -> list[str]:
+    base = [sys.executable, "-m", "imitation.cli", "train"]
+    if state == "partial":
+        return [*base, "--resume", str(run_dir)]
+    cmd = [*base, experiment, "--seed", str(run.seed), "--out", str(run_dir)]
+    if epochs is not None:
+        cmd += ["--epochs", str(epochs)]
+    for setting in run.settings:
+        cmd += ["--set", setting]
+    if not rrd:
+        cmd.append("--no-rrd")
+    return cmd
+
+
+def _epochs_done(run_dir: Path) -> int:
+    try:
+        with np.load(run_dir / "checkpoint.npz", allow_pickle=False) as z:
+            return int(z["epochs_done"])
+    except (OSError, ValueError, KeyError, EOFError):
+        return 0
+
+
+def _run_all(experiment: str, todo: list[tuple[RunSpec, Path, str]], epochs_of: dict[str, int], out: Path,
+             epochs: int | None, jobs: int, rrd: bool, progress: bool) -> None:
+    """Train every run of ``todo`` in subprocesses, ``jobs`` at a time, with one progress bar."""
+    from tqdm import tqdm
+
+    logs = out / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    total = sum(epochs_of[r.name] for r, _, _ in todo)
+    bar = tqdm(total=total, unit="epoch", desc="compare", disable=not progress, dynamic_ncols=True, mininterval=1.0)
+    pending = list(todo)
+    running: list[tuple[RunSpec, Path, subprocess.Popen, object]] = []
+    counted = {r.name: (_epochs_done(d) if s == "partial" else 0) for r, d, s in todo}
+    bar.update(sum(counted.values()))
+    failed: list[str] = []
+    try:
+        while pending or running:
+            while pending and len(running) < jobs:
+                run, run_dir, state = pending.pop(0)
+                if state == "empty":  # killed before its first checkpoint: nothing to keep
+                    shutil.rmtree(run_dir)
+                    state = "new"
+                log = open(logs / f"{run.name}.log", "ab")
+                proc = subprocess.Popen(_command(experiment, run, run_dir, epochs, state, rrd), stdout=log,
+                                        stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                        preexec_fn=_pdeathsig if sys.platform.startswith("linux") else None)
+                running.append((run, run_dir, proc, log))
+            time.sleep(0.5)
+            for entry in list(running):
+                run, run_dir, proc, log = entry
+                done = epochs_of[run.name] if proc.poll() is not None else _epochs_done(run_dir)
+                if done > counted[run.name]:
+                    bar.update(done - counted[run.name])
+                    counted[run.name] = done
+                if proc.poll() is not None:
+                    log.close()
+                    running.remove(entry)
+                    if proc.returncode != 0 or not (run_dir / "summary.json").is_file():
+                        failed.append(f"{run.name} (exit {proc.returncode}, see {logs / (run.name + '.log')})")
+            names = ", ".join(r.name for r, _, _, _ in running)
+            bar.set_postfix_str(names, refresh=False)
+    finally:
+        for _, _, proc, log in running:  # interrupted: stop the children, keep their checkpoints
+            proc.terminate()
+            proc.wait()
+            log.close()
+        bar.close()
+    if failed:
+        raise InputError(out, "some runs failed: " + "; ".join(failed) + " (rerun the same command to retry)")
+
+
+def _figures(run_dir: Path) -> None:
+    """``dance analyze`` of a finished run, once (skipped when imitation.analysis is missing)."""
+    if (run_dir / "figures" / "figures.json").is_file():
+        return
+    try:
+        from .analysis import analyze
+    except ImportError:
+        return
+    analyze(run_dir)
+
+
+def compare(experiment: str, variants: str, seeds: int, *, epochs: int | None = None, out: str | Path | None = None,
+            sets: Sequence[str] = (), jobs: int = 1, rrd: bool = True, figures: bool = True,
+            progress: bool = True) -> CompareResult:
+    """``dance compare``: train the table (skipping finished runs), then write compare.csv and report.md."""
+    if jobs not in (1, 2):
+        raise InputError("--jobs", f"must be 1 or 2, got {jobs}")
+    runs = plan(experiment, variants, seeds, epochs, sets)
+    out = Path(out) if out is not None else Path("compare") / safe_name(Path(experiment).stem, "experiment")
+    if out.exists() and not out.is_dir():
+        raise InputError(out, "exists and is not a folder")
+    todo, skipped, epochs_of = [], 0, {}
+    for run in runs:
+        run_dir = out / "runs" / run.name
+        expected = _expected_config(experiment, run, epochs)
+        epochs_of[run.name] = expected.run.epochs
+        _check_same_settings(run_dir, expected)
+        state = _state(run_dir)
+        if state == "done":
+            skipped += 1
+        else:
+            todo.append((run, run_dir, state))
+    try:
+        (out / "runs").mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(out, f"cannot create the folder ({exc.strerror})") from None
+    if todo:
+        _run_all(experiment, todo, epochs_of, out, epochs, jobs, rrd, progress)
+    if figures:
+        for run in runs:
+            _figures(out / "runs" / run.name)
+    rows = [_row(run, out / "runs" / run.name) for run in runs]
+    atomic_write_text(out / "compare.csv", _csv(rows))
+    atomic_write_text(out / "report.md", report_markdown(experiment, rows, out, seeds))
+    return CompareResult(out, runs, rows, len(todo), skipped)
+
+
+# ------------------------------------------------------------------------------- tables
+
+
+def _row(run: RunSpec, run_dir: Path) -> dict:
+    """One compare.csv row: the run's identity and its flattened summary.json."""
+    summary = json.loads((run_dir / "summary.json").read_text(encoding="utf-8"))
+    row: dict = {"item": run.item, "variant": run.variant, "seed": run.seed,
+                 "settings": " ".join(s for s in run.settings if not s.startswith("architecture.variant=")),
+                 "run_dir": f"runs/{run.name}"}
+    for key, value in summary.items():
+        if key == "hypotheses":
+            for h in _HYPOTHESES:
+                row[f"{h}_holds"] = bool(value[h]["holds"])
+        elif key == "context_assignment":
+            row[key] = "; ".join(f"{label}:{module}" for label, module in value.items())
+        elif isinstance(value, list):
+            for i, v in enumerate(value):
+                row[f"{key}_{i}"] = v
+        elif isinstance(value, dict):
+            for k, v in value.items():
+                row[f"{key}_{k}"] = v
+        else:
+            row[key] = value
+    return row
+
+
+def _csv(rows: list[dict]) -> str:
+    columns: list[str] = []
+    for row in rows:
+        columns += [k for k in row if k not in columns]
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, columns, lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: ("" if row.get(k) is None else row.get(k)) for k in columns})
+    return buf.getvalue()
+
+
+def read_table(path: str | Path):
+    """compare.csv as a pandas DataFrame."""
+    import pandas as pd
+
+    return pd.read_csv(path)
+
+
+def _stats(values: list) -> tuple[float, float, float]:
+    """Median, 25th and 75th percentile of the finite values (NaN when none)."""
+    x = np.array([float(v) for v in values if v is not None and v != ""], dtype=float)
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return math.nan, math.nan, math.nan
+    return tuple(float(v) for v in np.percentile(x, [50, 25, 75]))
+
+
+def _fmt(v: float) -> str:
+    if not math.isfinite(v):
+        return "–"
+    return f"{v:.3g}" if abs(v) < 100 else f"{v:.0f}"
+
+
+def _assignment_key(text: str) -> tuple[int, ...]:
+    return tuple(int(pair.rsplit(":", 1)[1]) for pair in text.split("; ") if pair)
+
+
+def report_markdown(experiment: str, rows: list[dict], out: Path, seeds: int) -> str:
+    """report.md: per item medians/IQRs, hypotheses, assignments, links."""
+    from .architecture import VARIANT_SCHEMES
+
+    items = list(dict.fromkeys(r["item"] for r in rows))
+    epochs = sorted({r["epochs"] for r in rows})
+    lines = [f"# `dance compare {experiment}`", "",
+             f"{len(items)} variant items × {seeds} seeds (0 … {seeds - 1}), "
+             f"{', '.join(map(str, epochs))} epochs; numbers from each run's `summary.json` (last epoch).",
+             "Each cell: median [25th – 75th percentile] over the seeds. A hypothesis *holds* for an item when it "
+             "holds in the majority of its seeds (thresholds in the config's `[hypotheses]`).", "",
+             "| metric | " + " | ".join(f"`{i}`" for i in items) + " |",
+             "|---|" + "---|" * len(items)]
+    by_item = {i: [r for r in rows if r["item"] == i] for i in items}
+    for key, what in METRICS:
+        cells = []
+        for i in items:
+            med, lo, hi = _stats([r.get(key) for r in by_item[i]])
+            cells.append(f"{_fmt(med)} [{_fmt(lo)} – {_fmt(hi)}]")
+        lines.append(f"| {_cell(what)} | " + " | ".join(cells) + " |")
+    for h in _HYPOTHESES:
+        cells = []
+        for i in items:
+            held = sum(r.get(f"{h}_holds") is True for r in by_item[i])
+            n = len(by_item[i])
+            cells.append(f"{'**holds**' if held * 2 > n else 'fails'} ({held}/{n})")
+        lines.append(f"| {h} holds | " + " | ".join(cells) + " |")
+    cells = []
+    for i in items:
+        distinct = {_assignment_key(str(r.get("context_assignment", ""))) for r in by_item[i]}
+        cells.append(str(len(distinct)))
+    lines.append("| distinct context → module assignments over the seeds | " + " | ".join(cells) + " |")
+    lines += ["", "## Runs", ""]
+    for i in items:
+        first = by_item[i][0]
+        lines += [f"### `{i}`", "", f"variant `{first['variant']}` ({_cell(VARIANT_SCHEMES[first['variant']].summary)})"
+                  + (f", settings `{first['settings']}`" if first["settings"] else "") + "", "",
+                  "| seed | context → module | NMI | boundary F1 | p–λ corr | tracking ° | run | figures |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for r in by_item[i]:
+            run_dir = out / r["run_dir"]
+            figs = sorted((run_dir / "figures").glob("*.png")) if (run_dir / "figures").is_dir() else []
+            shown = [f for f in figs if f.stem == "training" or f.stem.startswith(("epoch_", "tracking_"))][:4]
+            links = ", ".join(f"[{f.stem}]({r['run_dir']}/figures/{f.name})" for f in shown) or "–"
+            assignment = str(r.get("context_assignment", "")).replace("; ", ", ").replace(":", " → ")
+            lines.append(f"| {r['seed']} | {assignment} | {_num(r.get('nmi_winner_context'))} | "
+                         f"{_num(r.get('boundary_f1'))} | {_num(r.get('rp_lambda_corr'))} | "
+                         f"{_num(r.get('tracking_mae_deg'))} | [{r['run_dir']}]({r['run_dir']}/) | {links} |")
+        lines.append("")
+    return "\n".join(lines) + "\n"
+
+
+def _cell(text: str) -> str:
+    """Text for a Markdown table cell (a '|' would end the cell)."""
+    return str(text).replace("|", "\\|")
+
+
+def _num(v) -> str:
+    try:
+        return _fmt(float(v))
+    except (TypeError, ValueError):
+        return "–"
+
+
+def compare_command(experiment: str, variants: str, seeds: int, *, epochs: int | None = None,
+                    out: str | Path | None = None, sets: Sequence[str] = (), jobs: int = 1, rrd: bool = True,
+                    figures: bool = True) -> CompareResult:
+    """``dance compare`` (the CLI's thin wrapper calls this)."""
+    return compare(experiment, variants, seeds, epochs=epochs, out=out, sets=sets, jobs=jobs, rrd=rrd,
+                   figures=figures)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit("use `dance compare`")

@@ -1,0 +1,321 @@
+"""The variants of the responsibility scheme, the context controls and `dance compare` (issue 7)."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+
+from imitation.architecture import (
+    FWD, INV, RP, VARIANT_SCHEMES, VARIANTS, ArchitectureSpec, Imitator, epoch_sigma,
+)
+from imitation.cli import main
+from imitation.config import load_config
+from imitation.networks import NetShape, n_params
+from imitation.targets import Targets, load_targets
+from imitation.trainer import load_run, train
+from mocap.files import InputError
+from sim.robot import Robot
+
+BEST = load_config("ks").architecture.variant
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _sig(z):
+    return 1.0 / (1.0 + np.exp(-z))
+
+
+def _unpack(w, shape: NetShape):
+    i, h, o = shape
+    a = 0
+    w_in = w[a:a + h * i].reshape(h, i); a += h * i
+    w_ctx = w[a:a + h * h].reshape(h, h); a += h * h
+    b_h = w[a:a + h]; a += h
+    w_out = w[a:a + o * h].reshape(o, h); a += o * h
+    return w_in, w_ctx, b_h, w_out, w[a:a + o]
+
+
+def _problem(variant: str, learning: str = "online", rp_input: str = "context", steps: int = 24):
+    joints = ("r_shoulder_x", "r_elbow_x")
+    t = np.arange(steps)
+    angles = np.stack([-0.5 + 0.4 * np.sin(t / 6.0), 0.6 + 0.3 * np.sin(t / 4.0)], axis=1)
+    context = (t >= steps // 2).astype(np.int64)
+    targets = Targets("toy", joints, angles, np.array([-0.5, 0.6]), context, ("a", "b"))
+    rp_in = 2 + (2 if rp_input == "context+state" else 0)
+    spec = ArchitectureSpec(
+        n_modules=3, n_joints=2, n_contexts=2, forward=NetShape(4, 3, 2), inverse=NetShape(4, 2, 2),
+        rp=NetShape(rp_in, 2, 1), variant=variant, feedback_gain=3.0, output_gain=2.5, sigma=0.15,
+        error_proportion=4.0, rate_forward=0.3, rate_inverse=0.4, rate_rp=0.5, learning=learning, rp_input=rp_input,
+        balance=0.7, usage_rate=0.05, sigma_start=0.6, sigma_epochs=2.0, switch_prior=0.2,
+    )
+    return targets, spec
+
+
+def _reference(spec: ArchitectureSpec, targets: Targets, w: np.ndarray, epochs: int) -> list[dict]:
+    """The variants' equations (architecture docstring) in plain NumPy with ``Robot.step``."""
+    s = VARIANT_SCHEMES[spec.variant]
+    shapes = {FWD: spec.forward, INV: spec.inverse, RP: spec.rp}
+    offs, off = {}, 0
+    for i in range(spec.n_modules):
+        for kind in (FWD, INV, RP):
+            offs[i, kind] = off
+            off += n_params(shapes[kind])
+    n, T, K, M, P = spec.n_modules, targets.steps, spec.feedback_gain, spec.output_gain, spec.error_proportion
+    rates = {FWD: spec.rate_forward, INV: spec.rate_inverse, RP: spec.rate_rp}
+    robot = Robot(targets.joints)
+    xt_all = robot.scale(targets.angles)
+    ctx = targets.context_signal()
+    usage = w[off + 1:off + 1 + n] if spec.n_state else None
+    logs = []
+    for epoch in range(epochs):
+        sigma = spec.sigma + (spec.sigma_start - spec.sigma) * math.exp(-epoch / spec.sigma_epochs) if s.anneal else spec.sigma
+        hist = {key: ([], [np.zeros(shapes[key[1]].n_hidden)]) for key in offs}
+        batch = np.zeros_like(w)
+
+        def net(key, x):
+            xs, hs = hist[key]
+            w_in, w_ctx, b_h, w_out, b_o = _unpack(w[offs[key]:offs[key] + n_params(shapes[key[1]])], shapes[key[1]])
+            h = _sig(w_in @ x + w_ctx @ hs[-1] + b_h)
+            xs.append(x.copy())
+            hs.append(h)
+            return _sig(w_out @ h + b_o)
+
+        def grad(key, t, y, err, scale):  # bptt_depth 1
+            xs, hs = hist[key]
+            w_in, w_ctx, b_h, w_out, b_o = _unpack(w[offs[key]:offs[key] + n_params(shapes[key[1]])], shapes[key[1]])
+            d_o = scale * err * y * (1 - y)
+            d_h = (w_out.T @ d_o) * hs[t + 1] * (1 - hs[t + 1])
+            return np.concatenate([np.outer(d_h, xs[t]).ravel(), np.outer(d_h, hs[t]).ravel(), d_h,
+                                   np.outer(d_o, hs[t + 1]).ravel(), d_o])
+
+        theta = robot.reset(targets.initial)
+        x = robot.scale(theta)
+        u_fb = np.zeros(spec.n_joints)
+        sq_prev, lam_prev = None, None
+        out = {"lam": [], "p": [], "u": []}
+        for t in range(T):
+            rp_x = ctx[t] if spec.rp_input == "context" else np.concatenate([ctx[t], x])
+            p = np.array([net((i, RP), rp_x)[0] for i in range(n)])
+            y_inv = [net((i, INV), np.concatenate([x, xt_all[t]])) for i in range(n)]
+            u_mod = [M * (2 * y - 1) for y in y_inv]
+            a = np.log(np.maximum(p, 1e-300))
+            if s.conscience:
+                a = a - spec.balance * np.log(np.maximum(n * usage, 1e-300))
+            if s.temporal and t > 0:
+                a = a + np.log((1 - spec.switch_prior) * lam_prev + spec.switch_prior / n)
+            evidence = np.zeros(n) if sq_prev is None else -sq_prev / (2 * sigma**2)
+            lam = np.exp(a + evidence - np.max(a + evidence))
+            lam /= lam.sum()
+            lik = np.exp(evidence - evidence.max())
+            lik /= lik.sum()
+            u = u_fb + sum(lam[i] * u_mod[i] for i in range(n))
+            xhat = [net((i, FWD), np.concatenate([x, y_inv[i] if spec.coupling == "paired" else (u / M + 1) / 2]))
+                    for i in range(n)]
+            theta = robot.step(u)
+            x_next = robot.scale(theta)
+            u_fb = K * (targets.angles[t] - theta)
+            lam_l = lam.copy()
+            lam_l[np.argmax(lam)] *= P
+            lam_l /= lam_l.sum()
+            if s.conscience:
+                usage += spec.usage_rate * (lam - usage)
+            rp_target = {0: lam_l, 1: lam, 2: lik}[s.rp_target]
+            step = np.zeros_like(w)
+            for i in range(n):
+                for kind, y, err, scale in (
+                    (FWD, xhat[i], x_next - xhat[i], rates[FWD] * lam_l[i]),
+                    (INV, y_inv[i], u_fb / (2 * M), rates[INV] * lam_l[i]),
+                    (RP, np.array([p[i]]), np.array([rp_target[i] - p[i]]), rates[RP]),
+                ):
+                    dw = grad((i, kind), t, y, err, scale)
+                    step[offs[i, kind]:offs[i, kind] + len(dw)] += dw
+            if spec.learning == "online":
+                w += step
+            else:
+                batch += step
+            sq_prev = np.array([np.sum((x_next - xh) ** 2) for xh in xhat])
+            lam_prev = lam
+            x = x_next
+            out["lam"].append(lam); out["p"].append(p); out["u"].append(u)
+        w += batch
+        if spec.n_state:
+            w[off] += 1.0
+        logs.append({k: np.array(v) for k, v in out.items()})
+    return logs
+
+
+@pytest.mark.parametrize("variant,learning,rp_input", [
+    *((v, "online", "context") for v in VARIANTS if v != "thesis"),
+    ("hmm", "batch", "context+state"),
+    ("thesis", "batch", "context"),
+])
+def test_every_variant_equals_its_equations(variant, learning, rp_input):
+    """The compiled epoch of each variant equals the NumPy transcription, over 3 learning epochs."""
+    targets, spec = _problem(variant, learning, rp_input)
+    w0 = spec.init_weights(5)
+    imitator = Imitator(spec, Robot(targets.joints), targets, w0.copy())
+    logs = []
+    for _ in range(3):
+        log = imitator.epoch(learn=True)
+        logs.append({k: getattr(log, k).copy() for k in ("lam", "p", "u")})
+    w_ref = w0.copy()
+    ref = _reference(spec, targets, w_ref, 3)
+    for got, want in zip(logs, ref):
+        for key in ("lam", "p", "u"):
+            np.testing.assert_allclose(got[key], want[key], rtol=1e-8, atol=1e-11, err_msg=key)
+    np.testing.assert_allclose(imitator.weights, w_ref, rtol=1e-8, atol=1e-11)
+    if spec.n_state:
+        assert imitator.weights[spec.n_net_params] == 3.0  # epochs learnt
+        assert imitator.usage is None or imitator.usage.sum() == pytest.approx(1.0)
+        assert imitator.sigma == pytest.approx(epoch_sigma(spec, 3.0))
+    before = imitator.weights.copy()
+    imitator.epoch(learn=False)  # action generation changes no weight and no state
+    np.testing.assert_array_equal(imitator.weights, before)
+
+
+def test_state_lives_in_the_weights_and_round_trips(tmp_path):
+    """Usages and the epoch count are saved, loaded and copied with the weights."""
+    config = load_config("ks", ["run.rrd=false", "architecture.variant=hmm"], epochs=4)
+    result = train(config, tmp_path / "run", progress=False)
+    run = load_run(result.dir)
+    assert run.imitator.weights[run.spec.n_net_params] == 4.0
+    np.testing.assert_allclose(run.imitator.usage, result.summary["usage"])
+    assert sum(result.summary["usage"]) == pytest.approx(1.0)
+    assert result.summary["sigma_last_epoch"] == pytest.approx(epoch_sigma(run.spec, 3.0))
+    thesis = load_config("ks-thesis").architecture
+    assert ArchitectureSpec(2, 4, 2, NetShape(8, 4, 4), NetShape(8, 4, 4), NetShape(2, 2, 1),
+                            variant=thesis.variant).n_state == 0  # the 2006 weight vector is unchanged
+
+
+def _winner_nmi(run_dir) -> float:
+    return json.loads((run_dir / "summary.json").read_text())["nmi_winner_context"]
+
+
+def test_best_variant_separates_by_context_and_the_constant_control_does_not(tmp_path):
+    """Short Ks runs (400 epochs, σ annealed over 100): the context splits the modules; without it, they don't."""
+    sets = ["run.rrd=false", "run.detail_every=100000", "run.checkpoint_every=100000",
+            "architecture.sigma_epochs=100", "architecture.learning_rate=0.2"]
+    seeds, nmi, constant = (0, 1), [], []
+    for seed in seeds:
+        a = train(load_config("ks", sets, epochs=400, seed=seed), tmp_path / f"ctx{seed}", progress=False).summary
+        b = train(load_config("ks", [*sets, "targets.context=constant"], epochs=400, seed=seed),
+                  tmp_path / f"const{seed}", progress=False).summary
+        nmi.append(a["nmi_winner_context"])
+        constant.append(b["nmi_winner_context"])
+        assert a["variant"] == BEST and a["rp_context_spread"] > 0.5
+        assert b["rp_context_spread"] < 0.05  # a constant input cannot tell the movements apart
+    assert min(nmi) >= 0.8, nmi
+    assert max(constant) < 0.3, constant
+
+
+def test_unequal_movement_lengths_and_constant_context_targets():
+    config = load_config("ks", ["targets.movement_steps=60,120", "targets.context=constant"])
+    targets = load_targets(config)
+    assert targets.steps == 180 and np.bincount(targets.context).tolist() == [60, 120]
+    np.testing.assert_allclose(targets.angles[-1], targets.initial, atol=0.05)  # the long K still comes home
+    signal = targets.context_signal()
+    assert signal.shape == (180, 2) and np.ptp(signal, axis=0).max() == 0.0
+    assert replace(targets, signal="movements").context_signal()[60:].argmax(axis=1).tolist() == [1] * 120
+
+
+@pytest.mark.parametrize("setting,message", [
+    ("architecture.variant=magic", "must be one of thesis, posterior, likelihood, conscience, anneal, hmm"),
+    ("architecture.learning=minibatch", "must be one of online, batch"),
+    ("architecture.rp_input=state", "must be one of context, context+state"),
+    ("architecture.balance=-0.1", "balance (β) must be from 0 to 10"),
+    ("architecture.usage_rate=2", "usage_rate (η) must be from 0 to 1"),
+    ("architecture.sigma_start=0", "sigma_start (σ_0) must be > 0"),
+    ("architecture.sigma_epochs=-5", "sigma_epochs (τ) must be > 0 epochs"),
+    ("architecture.switch_prior=1.5", "switch_prior (α) must be from 0 to 1"),
+    ("targets.context=shuffled", "targets.context must be one of movements, constant"),
+    ("targets.movement_steps=60,2", "must list step counts from 4"),
+    ("targets.movement_steps=60,abc", "targets.movement_steps must be a list of integers"),
+])
+def test_variant_keys_are_validated(setting, message):
+    with pytest.raises(InputError) as err:
+        load_config("ks", [setting])
+    assert message in str(err.value) and str(err.value).startswith("--set")
+
+
+def test_variant_key_errors_in_files_and_sizes(tmp_path):
+    with pytest.raises(InputError, match="needs 2 numbers for the ks script"):
+        load_targets(load_config("ks", ["targets.movement_steps=60,60,60"]))
+    with pytest.raises(InputError, match="only applies to the scripted sources"):
+        load_config("ymca", ["targets.movement_steps=30,30,30,30"])
+    config = load_config("ks", ["architecture.rp_input=context+state"])
+    train_dir = tmp_path / "r"
+    with pytest.raises(InputError, match="it must be '6-H-1'"):
+        train(config, train_dir, progress=False)  # rp_net = "2-2-1" no longer fits
+    ok = load_config("ks", ["architecture.rp_input=context+state", "architecture.rp_net=6-2-1"], epochs=2)
+    assert train(ok, train_dir, progress=False).summary["epochs"] == 2
+    bad = tmp_path / "bad.toml"
+    base = (REPO / "imitation" / "experiments" / "ks.toml").read_text()
+    assert "\nbalance = 0.5 " in base
+    bad.write_text(base.replace("\nbalance = 0.5 ", "\nbalance = \"strong\" "))
+    with pytest.raises(InputError, match="architecture.balance must be a number") as err:
+        load_config(bad)
+    assert base.splitlines()[err.value.line - 1].startswith("balance")
+
+
+# ------------------------------------------------------------------------------ compare
+
+
+def test_compare_writes_the_table_and_a_rerun_skips_finished_runs(tmp_path):
+    out = tmp_path / "cmp"
+    args = ["compare", "ks", "--variants", f"thesis,{BEST}+modules=3", "--seeds", "2", "--epochs", "3",
+            "--out", str(out), "--no-rrd", "--no-figures", "--jobs", "2"]
+    first = CliRunner().invoke(main, args)
+    assert first.exit_code == 0, first.output
+    assert "4 runs (4 trained or resumed, 0 already finished)" in first.output
+    table = pd.read_csv(out / "compare.csv")
+    assert table["item"].tolist() == ["thesis", "thesis", f"{BEST}+modules=3", f"{BEST}+modules=3"]
+    assert table["seed"].tolist() == [0, 1, 0, 1] and (table["epochs"] == 3).all()
+    assert table.loc[2, "settings"] == "architecture.modules=3" and "prediction_error_2" in table.columns
+    for column in ("nmi_winner_context", "boundary_f1", "rp_lambda_corr", "tracking_mae_deg", "H1_holds",
+                   "context_assignment"):
+        assert column in table.columns
+    for run_dir in table["run_dir"]:
+        summary = json.loads((out / run_dir / "summary.json").read_text())
+        assert summary["tracking_mae_deg"] == pytest.approx(table.set_index("run_dir").loc[run_dir, "tracking_mae_deg"])
+    report = (out / "report.md").read_text()
+    assert f"`{BEST}+modules=3`" in report and "| H2 holds |" in report and "distinct context → module" in report
+    assert "[runs/thesis-s1](runs/thesis-s1/)" in report and "left K → " in report
+    stamps = {p: p.stat().st_mtime_ns for p in out.glob("runs/*/summary.json")}
+    # a killed run (no summary yet) is resumed, the finished ones are skipped
+    (out / "runs" / "thesis-s1" / "summary.json").unlink()
+    again = CliRunner().invoke(main, args)
+    assert again.exit_code == 0, again.output
+    assert "4 runs (1 trained or resumed, 3 already finished)" in again.output
+    for path, stamp in stamps.items():
+        if "thesis-s1" not in str(path):
+            assert path.stat().st_mtime_ns == stamp
+    timing = ["wall_seconds", "control_steps_per_second", "created"]
+    assert pd.read_csv(out / "compare.csv").drop(columns=timing).equals(table.drop(columns=timing))
+    assert args[6:8] == ["--epochs", "3"]
+    other = CliRunner().invoke(main, [*args[:7], "4", *args[8:]])  # --epochs 4 into the same folder
+    assert other.exit_code == 2 and "other settings" in other.output
+
+
+def test_compare_items_and_bad_items():
+    from imitation.compare import parse_items
+
+    assert parse_items("thesis, anneal+modules=6+rp_input=context+state") == [
+        ("thesis", "thesis", ("architecture.variant=thesis",)),
+        ("anneal+modules=6+rp_input=context+state", "anneal",
+         ("architecture.variant=anneal", "architecture.modules=6", "architecture.rp_input=context+state")),
+    ]
+    runner = CliRunner()
+    out = runner.invoke(main, ["compare", "ks", "--variants", "thesis,magic", "--seeds", "1"])
+    assert out.exit_code == 2 and "unknown variant 'magic'" in out.output
+    out = runner.invoke(main, ["compare", "ks", "--variants", "thesis+sigma", "--seeds", "1"])
+    assert out.exit_code == 2 and "expected KEY=VALUE" in out.output
+    out = runner.invoke(main, ["compare", "ks", "--variants", "thesis+sigma=-1", "--seeds", "1"])
+    assert out.exit_code == 2 and "sigma (σ) must be > 0" in out.output
+    out = runner.invoke(main, ["compare", "ks", "--variants", "thesis+nothing=3", "--seeds", "1"])
+    assert out.exit_code == 2 and "cannot tell which table 'nothing' belongs to" in out.output
