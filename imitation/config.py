@@ -287,9 +287,14 @@ def _coerce(value: Any, tp, key: str, label: str, line: int | None = None) -> An
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise bad()
-        if not math.isfinite(value):
-            raise InputError(label, f"{key} must be finite, got {value!r}", line=line)
-        return float(value)
+        try:
+            number = float(value)
+        except OverflowError:  # an integer beyond the float range
+            number = math.inf
+        if not math.isfinite(number):
+            shown = value if isinstance(value, float) else f"an integer of {len(str(value))} digits"
+            raise InputError(label, f"{key} must be a finite number, got {shown}", line=line)
+        return number
     if tp is str:
         if not isinstance(value, str):
             raise bad()

@@ -429,8 +429,6 @@ def test_set_overrides_raise_only_input_errors(key, value, sep):
         assert "\n" not in str(err), str(err)
 
 
-@pytest.mark.xfail(raises=OverflowError, strict=False,
-                   reason="imitation/config.py _coerce: math.isfinite(huge int) raises OverflowError (reported)")
 def test_set_a_huge_integer_is_an_input_error():
     """Found by test_set_overrides_raise_only_input_errors with more examples."""
     with pytest.raises(InputError, match="architecture.sigma"):
