@@ -404,17 +404,12 @@ class EpochLog(NamedTuple):
 
 
 @numba.njit(cache=True)
-def responsibilities(p, pred_sq, have_prediction, sigma, lam):
-    """(5.2)+(5.3): λ^i = p^i l^i / Σ_j p^j l^j with l^i = exp(−|x − x̂^i|²/2σ²)/√(2πσ²).
-
-    ``pred_sq[i]`` = |x_t − x̂_t^i|² of the prediction made at t − 1. Without a prediction
-    (t = 0) λ = p / Σ p. Log domain with the maximum subtracted (the common factor
-    1/√(2πσ²) cancels), so λ is finite and sums to 1 even when every l underflows.
-    """
-    n = p.shape[0]
+def posterior(log_prior, pred_sq, have_prediction, sigma, lam):
+    """(5.2)+(5.3) from log priors: λ^i ∝ exp(log_prior^i − |x − x̂^i|²/2σ²), max subtracted."""
+    n = log_prior.shape[0]
     top = -np.inf
     for i in range(n):
-        a = math.log(max(p[i], _TINY))
+        a = log_prior[i]
         if have_prediction:
             a -= pred_sq[i] / (2.0 * sigma * sigma)
         lam[i] = a
@@ -426,6 +421,19 @@ def responsibilities(p, pred_sq, have_prediction, sigma, lam):
         total += lam[i]
     for i in range(n):
         lam[i] /= total
+
+
+@numba.njit(cache=True)
+def responsibilities(p, pred_sq, have_prediction, sigma, lam):
+    """(5.2)+(5.3): λ^i = p^i l^i / Σ_j p^j l^j with l^i = exp(−|x − x̂^i|²/2σ²)/√(2πσ²).
+
+    ``pred_sq[i]`` = |x_t − x̂_t^i|² of the prediction made at t − 1. Without a prediction
+    (t = 0) λ = p / Σ p. Log domain with the maximum subtracted (the common factor
+    1/√(2πσ²) cancels), so λ is finite and sums to 1 even when every l underflows.
+    """
+    for i in range(p.shape[0]):
+        lam[i] = math.log(max(p[i], _TINY))
+    posterior(lam, pred_sq, have_prediction, sigma, lam)  # reads log_prior[i] before writing lam[i]
 
 
 @numba.njit(cache=True)
@@ -519,26 +527,6 @@ def _priors(ip, fp, w, t, log, a):
         if ip[IP_TEMPORAL] and t > 0:
             v += math.log(max((1.0 - alpha) * log.lam[t - 1, i] + alpha / n, _TINY))
         a[i] = v
-
-
-@numba.njit(cache=True)
-def posterior(log_prior, pred_sq, have_prediction, sigma, lam):
-    """(5.2)+(5.3) from log priors: λ^i ∝ exp(log_prior^i − |x − x̂^i|²/2σ²), max subtracted."""
-    n = log_prior.shape[0]
-    top = -np.inf
-    for i in range(n):
-        a = log_prior[i]
-        if have_prediction:
-            a -= pred_sq[i] / (2.0 * sigma * sigma)
-        lam[i] = a
-        if a > top:
-            top = a
-    total = 0.0
-    for i in range(n):
-        lam[i] = math.exp(lam[i] - top)
-        total += lam[i]
-    for i in range(n):
-        lam[i] /= total
 
 
 def epoch_sigma(spec: "ArchitectureSpec", epochs_learnt: float) -> float:

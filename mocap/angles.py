@@ -34,7 +34,7 @@ import pandas as pd
 
 from sim.joints import JOINT_NAMES, joint as robot_joint
 
-from .files import InputError, OutputSet, close_rrd, open_rrd, safe_name
+from .files import InputError, OutputSet, close_rrd, open_rrd, safe_name, segment_strips
 from .markers import Event, MarkerTable, marker_names, read_markers, skeleton_edges
 from .resample import METHODS, Resampler, finite_runs
 
@@ -1132,7 +1132,7 @@ def log_angles_rrd(path, name: str, view: MarkerTable, spec: AngleSpec, source: 
         ok = np.isfinite(seg).all(axis=(2, 3))
         rec.log("/body/skeleton", rr.LineStrips3D.from_fields(radii=4.0, colors=[(120, 190, 120, 255)]), static=True)
         rec.send_columns("/body/skeleton", indexes=timeline(times),
-                         columns=rr.LineStrips3D.columns(strips=seg[ok]).partition(ok.sum(axis=1)))
+                         columns=rr.LineStrips3D.columns(strips=segment_strips(seg[ok])).partition(ok.sum(axis=1)))
 
     geo = _Geometry(table)
     frames = body_frames(table, spec, geo)

@@ -69,8 +69,10 @@ each function makes one copy of the positions.
 from __future__ import annotations
 
 import functools
+import os
 import re
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -105,6 +107,7 @@ RIVAL_FLOOR = 0.25  # a telling test: passed (≤ 1), and every other trajectory
 
 # Gap-filling parameters.
 SPLINE_CONTEXT_S = 0.12  # samples used on each side of a gap by the polynomial
+PARALLEL_FILL_FRAMES = 20_000  # recordings at least this long fill two markers at a time
 SPLINE_DEGREE = 5
 N_DONORS = 6  # rigid-frame markers per target (weighted by rigidity)
 MAX_INPUTS = 24  # PCA inputs per target, nearest first (the far ones weigh ~0)
@@ -147,8 +150,8 @@ class GapRecord:
     n_frames: int
     method: str  # "spline", "donor" or "unfilled"
 
-    def to_dict(self) -> dict:
-        return asdict(self)
+    def to_dict(self) -> dict:  # by hand: asdict's deep copy is slow for an hour's thousands of gaps
+        return {"marker": self.marker, "start_frame": self.start_frame, "n_frames": self.n_frames, "method": self.method}
 
 
 def _one_blas_thread(func):
@@ -615,13 +618,13 @@ def fill_gaps(
     seen = _seen(table)
     runs_of = {j: _runs(~seen[j]) for j in named}
     todo = [j for j in named if len(runs_of[j][0])]
-    records: list[GapRecord] = []
     if not todo:
-        return table.replace(), records  # nothing to fill: nothing copied
+        return table.replace(), []  # nothing to fill: nothing copied
     dist = _distance_stats_safe(src, named)
     positions = src.copy() if copy else src
     status = table.status.copy() if copy else table.status
-    for m in todo:
+
+    def fill_one(m: int) -> list[GapRecord]:
         a, b = runs_of[m]
         lengths = b - a
         method = np.full(len(a), "unfilled", dtype=object)
@@ -631,7 +634,17 @@ def fill_gaps(
                 positions, status, src, seen, runs_of, m, a[fillable], b[fillable], named, dist,
                 context, freq, spline_max,
             )
-        records += [GapRecord(table.names[m], int(table.first_frame + s), int(L), str(k)) for s, L, k in zip(a, lengths, method)]
+        return [GapRecord(table.names[m], int(table.first_frame + s), int(L), str(k)) for s, L, k in zip(a, lengths, method)]
+
+    # Markers are independent (each reads only samples present in the input and writes only
+    # its own gaps), so two threads fill them at once; numpy releases the GIL in the big steps.
+    workers = min(2, os.cpu_count() or 1, len(todo))
+    if workers > 1 and table.n_frames >= PARALLEL_FILL_FRAMES:
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            per_marker = list(pool.map(fill_one, todo))
+    else:
+        per_marker = [fill_one(m) for m in todo]
+    records = [r for marker_records in per_marker for r in marker_records]
     return table.replace(positions=positions, status=status), records
 
 

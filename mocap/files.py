@@ -242,3 +242,21 @@ def close_rrd(rec) -> None:
     """Flush everything to the file and close it."""
     rec.flush()
     rec.disconnect()
+
+
+def segment_strips(segments):
+    """Two-point line strips (K, 2, 3) as the Arrow array ``rr.LineStrips3D.columns`` takes.
+
+    Rerun's own conversion of an array of strips walks them in Python (0.2 s for the
+    336,000 bones of an hour's stick figure); these all have two points, so the offsets
+    are a range.
+    """
+    import numpy as np
+    import pyarrow as pa
+    import rerun as rr
+    from rerun.encodings import Vec3DBatch
+
+    segments = np.ascontiguousarray(segments, dtype=np.float32)
+    points = Vec3DBatch(segments.reshape(-1, 3)).as_arrow_array()
+    offsets = pa.array(np.arange(0, 2 * len(segments) + 1, 2, dtype=np.int32))
+    return pa.ListArray.from_arrays(offsets, points, type=rr.components.LineStrip3DBatch._ARROW_DATATYPE)

@@ -19,10 +19,12 @@ they would overflow later (Rerun keeps times as int64 nanoseconds).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import re
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -82,6 +84,15 @@ def _check_readable_file(path: Path) -> None:
         raise InputError(path, "file is not readable (permission denied)")
 
 
+def _checked_size(path: Path) -> int:
+    """The size of a readable, non-empty capture file."""
+    _check_readable_file(path)
+    size = path.stat().st_size
+    if size == 0:
+        raise InputError(path, "file is empty")
+    return size
+
+
 # =========================================================================================
 # QTM TSV: reading
 # =========================================================================================
@@ -118,10 +129,7 @@ def read_qtm_tsv(path: str | os.PathLike) -> MarkerTable:
     the header values and a ``warnings`` list (e.g. NO_OF_FRAMES disagreeing with the rows).
     """
     path = Path(path)
-    _check_readable_file(path)
-    size = path.stat().st_size
-    if size == 0:
-        raise InputError(path, "file is empty")
+    size = _checked_size(path)
     with open(path, "rb") as fh:
         head = fh.read(65536)
         if b"\x00" in head:
@@ -652,7 +660,8 @@ def _parse_rows(
     have = 0  # bytes in buf not yet parsed
     buf_offset = offset  # file offset of buf[0]
     eof = False
-    with open(path, "rb") as fh:
+    pool = ThreadPoolExecutor(max_workers=1) if (os.cpu_count() or 1) > 1 else None
+    with open(path, "rb") as fh, (pool or contextlib.nullcontext()):
         fh.seek(offset)
         while not (eof and have == 0):
             if not eof:
@@ -672,6 +681,10 @@ def _parse_rows(
             else:
                 continue  # no line end near the end of the buffer: read more
             done = 0
+            if pool is not None and stop >= _SPLIT_BYTES:
+                row, done = _parse_halves(pool, parse, buf, stop, out, lead, status, row, n_lead, n_data)
+                if done < 0:  # a bad line at byte -done - 1
+                    _explain_bad_line(path, offset, line_no, buf_offset - done - 1, column_names)
             while done < stop:
                 row, done, state = parse(buf, done, stop, out, lead, status, row, n_lead, n_data, _POW10)
                 if state == _BAD:
@@ -694,6 +707,37 @@ def _parse_rows(
     if n_lead:
         return positions, status, lead[:, 0].astype(np.int64), lead[:, 1].copy()
     return positions, status, None, None
+
+
+_SPLIT_BYTES = 1 << 20  # chunks at least this long are parsed as two halves at once
+
+
+def _parse_halves(pool, parse, buf, stop, out, lead, status, row, n_lead, n_data) -> tuple[int, int]:
+    """Parse ``buf[:stop]`` as two halves split at a line end, the second in ``pool``.
+
+    The second half is parsed into the rows after the most the first can fill (its line
+    count), then moved up over what blank lines left empty. Returns (next row, bytes
+    done): ``done`` 0 when the rows might not fit (the caller parses it in one pass, which
+    grows the arrays), ``-(b + 1)`` for a bad line at byte b.
+    """
+    ends = buf[:stop] == 10
+    mid = stop // 2
+    mid += int(np.argmax(ends[mid:])) + 1  # buf[stop - 1] is a line end, so one exists
+    lines_first = int(np.count_nonzero(ends[:mid]))
+    second = row + lines_first
+    if mid >= stop or second + int(np.count_nonzero(ends[mid:])) > out.shape[0]:
+        return row, 0
+    later = pool.submit(parse, buf, mid, stop, out, lead, status, second, n_lead, n_data, _POW10)
+    row_a, done_a, state_a = parse(buf, 0, mid, out, lead, status, row, n_lead, n_data, _POW10)
+    row_b, done_b, state_b = later.result()
+    if state_a != _OK:
+        return row_a, -done_a - 1
+    if state_b != _OK:
+        return row_b, -done_b - 1
+    if row_a < second:  # blank lines in the first half: close the gap
+        for a in (out, lead, status):
+            a[row_a:row_a + row_b - second] = a[second:row_b]
+    return row_a + row_b - second, stop
 
 
 def _grow(a: np.ndarray, capacity: int, n: int) -> np.ndarray:
@@ -943,10 +987,7 @@ def read_c3d(path: str | os.PathLike) -> MarkerTable:
     section is never decoded, so a damaged or inconsistent one does not matter.
     """
     path = Path(path)
-    _check_readable_file(path)
-    size = path.stat().st_size
-    if size == 0:
-        raise InputError(path, "file is empty")
+    size = _checked_size(path)
     with open(path, "rb") as fh:
         head = fh.read(512)
         if len(head) < 512 or head[1] != 0x50:

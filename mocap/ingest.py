@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from .cleaning import DEFAULT_UNLABELLED, fill_gaps, relabel_fragments
-from .files import InputError, OutputSet, close_rrd, open_rrd, safe_name
+from .files import InputError, OutputSet, close_rrd, open_rrd, safe_name, segment_strips
 from .formats import read_recording
 from .markers import MarkerTable, Status, skeleton_edges, write_markers
 
@@ -105,20 +105,21 @@ def ingest(
         # only its names and metadata, which neither step changes
         relabelled, relabel_report = relabel_fragments(recorded, pattern.pattern, copy=False)
         filled, gaps = fill_gaps(relabelled, max_gap, unlabelled=pattern.pattern, copy=False)
-        report = ingest_report(recorded, filled, relabel_report, gaps, max_gap, pattern.pattern)
+        # the recording and the report are made in a second thread while the Parquet is
+        # encoded (its compression releases the GIL)
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            if rrd:
+                stride = pool.submit(log_markers_rrd, filled, out.path(f"{name}.ingest.rrd"), title=name)
+            report = pool.submit(ingest_report, recorded, filled, relabel_report, gaps, max_gap, pattern.pattern)
+            write_markers(filled, out.path(f"{name}.markers.parquet"))
+            report = report.result()
+            if rrd:
+                report["rrd_stride"] = stride.result()
         report["outputs"] = {
             "markers": f"{name}.markers.parquet",
             "report": f"{name}.ingest.json",
             "rrd": f"{name}.ingest.rrd" if rrd else None,
         }
-        markers_tmp = out.path(f"{name}.markers.parquet")
-        if rrd:  # the recording is made in a second thread while the Parquet is encoded
-            with ThreadPoolExecutor(max_workers=1) as pool:
-                stride = pool.submit(log_markers_rrd, filled, out.path(f"{name}.ingest.rrd"), title=name)
-                write_markers(filled, markers_tmp)
-                report["rrd_stride"] = stride.result()
-        else:
-            write_markers(filled, markers_tmp)
         out.write_json(f"{name}.ingest.json", report)
     out_dir = Path(out_dir)
     return IngestResult(
@@ -140,7 +141,8 @@ def ingest_report(
 ) -> dict:
     """The JSON report of one ingest (every key a reader of the outputs needs)."""
     missing = filled.status == Status.MISSING
-    counts = np.bincount(filled.status.ravel(), minlength=len(Status))
+    counts = {s: int(np.count_nonzero(filled.status == s)) for s in Status}
+    missing_after = np.count_nonzero(missing, axis=0)
     return {
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "source": recorded.source,
@@ -158,8 +160,8 @@ def ingest_report(
         "relabels": [r.to_dict() for r in relabel_report.relabels],
         "unassigned": list(relabel_report.unassigned),
         "gaps": [g.to_dict() for g in gaps],
-        "samples": {s.name.lower(): int(counts[s]) for s in Status},
-        "missing_after": {n: int(missing[:, i].sum()) for i, n in enumerate(filled.names)},
+        "samples": {s.name.lower(): counts[s] for s in Status},
+        "missing_after": {n: int(missing_after[i]) for i, n in enumerate(filled.names)},
         "warnings": list(recorded.meta.get("warnings", [])),
     }
 
@@ -222,7 +224,7 @@ def log_markers_rrd(table: MarkerTable, path: str | Path, *, title: str = "inges
         rec.send_columns(
             "/skeleton",
             indexes=timeline(times),
-            columns=rr.LineStrips3D.columns(strips=seg[ok]).partition(ok.sum(axis=1)),
+            columns=rr.LineStrips3D.columns(strips=segment_strips(seg[ok])).partition(ok.sum(axis=1)),
         )
 
     # Every relabelled or filled sample at full rate, so short fills survive the stride

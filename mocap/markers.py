@@ -251,6 +251,15 @@ def _column_names(names: list[str]) -> list[str]:
 ROW_GROUP = 65_536
 
 
+def _transposed(block: np.ndarray, tile: int = 1024) -> np.ndarray:
+    """``block.T`` as a C-contiguous array, copied in tiles of rows that stay in cache
+    (three times faster than one ``ascontiguousarray`` of a whole row group)."""
+    out = np.empty(block.shape[::-1], dtype=block.dtype)
+    for lo in range(0, block.shape[0], tile):
+        out[:, lo:lo + tile] = block[lo:lo + tile].T
+    return out
+
+
 def write_markers(table: MarkerTable, path: str | os.PathLike) -> None:
     """Write ``table`` as Parquet: ``frame``, ``time``, then ``<name> X/Y/Z`` in mm.
 
@@ -279,13 +288,18 @@ def write_markers(table: MarkerTable, path: str | os.PathLike) -> None:
     )
     frames, times = table.frames, table.time
     # dictionary encoding only where values repeat (status codes): on coordinates it is
-    # tried and abandoned page after page, a quarter of the write time for nothing
+    # tried and abandoned page after page, a quarter of the write time for nothing.
+    # Coordinates are byte-stream split (each byte of the doubles in a stream of its own)
+    # and snappy-compressed: 2.4 times as fast to write as plain zstd, for 0.62 of the raw
+    # size on C3D's float32-born values (zstd 0.60) and 0.79 on a TSV's 3-decimal ones
+    # (zstd 0.39): an hour at 200 Hz writes in 0.5 s instead of 1.2 s.
     status_columns = [f"{n} status" for n in table.names]
-    with pq.ParquetWriter(path, schema, compression="zstd", use_dictionary=status_columns) as writer:
+    with pq.ParquetWriter(path, schema, compression="snappy", use_dictionary=status_columns,
+                          use_byte_stream_split=_column_names(table.names)) as writer:
         for lo in range(0, max(table.n_frames, 1), ROW_GROUP):
             hi = min(lo + ROW_GROUP, table.n_frames)
-            xyz = np.ascontiguousarray(table.positions[lo:hi].reshape(hi - lo, -1).T)  # (3M, rows)
-            status = np.ascontiguousarray(table.status[lo:hi].T)  # (M, rows)
+            xyz = _transposed(table.positions[lo:hi].reshape(hi - lo, -1))  # (3M, rows)
+            status = _transposed(table.status[lo:hi])  # (M, rows)
             arrays = [pa.array(frames[lo:hi]), pa.array(times[lo:hi])]
             arrays += [pa.array(col) for col in xyz] + [pa.array(col) for col in status]
             writer.write_table(pa.Table.from_arrays(arrays, schema=schema))

@@ -37,6 +37,7 @@ import pytest
 from mocap.files import TEMP_PREFIX
 from mocap.formats import write_qtm_tsv
 from mocap.markers import Event, MarkerTable
+from _helpers import epochs_done as _epochs_done
 
 REPO = Path(__file__).resolve().parents[1]
 DANCE = [sys.executable, "-m", "imitation.cli"]
@@ -244,14 +245,6 @@ def check_after_angles_kill(folder: Path, old: dict, new: dict) -> None:
 
 
 # ------------------------------------------------------------------------------ train
-def _epochs_done(run_dir: Path) -> int:
-    try:
-        with np.load(run_dir / "checkpoint.npz", allow_pickle=False) as z:
-            return int(z["epochs_done"])
-    except (OSError, ValueError, KeyError):
-        return -1
-
-
 def test_train_killed_three_times_resumes_bit_identical(tmp_path):
     from imitation.config import load_config
     from imitation.trainer import train

@@ -140,6 +140,44 @@ def test_blank_lines_and_no_final_newline(tmp_path):
     assert t.first_frame == 1 and t.time_start == 0.0 and t.meta["frame_time_columns"] is False
 
 
+def _long_rows(n: int, seed: int = 0) -> list[str]:
+    """``n`` data rows of 3 markers, long enough together (> 1 MiB) to be parsed in halves."""
+    rng = np.random.default_rng(seed)
+    values = np.round(rng.normal(0, 800, (n, 9)), 3)
+    return ["\t".join(f"{v:.3f}" for v in row) for row in values]
+
+
+@pytest.mark.parametrize("declared", [None, 100])
+def test_long_file_parsed_in_halves_matches_a_single_pass(tmp_path, monkeypatch, declared):
+    """Blank lines (LF and CRLF) everywhere, so the second half's rows move up; NO_OF_FRAMES
+    absent or far too small, so the halves must not overrun the arrays."""
+    rows = _long_rows(30_000)
+    lines = ["FREQUENCY\t200", "MARKER_NAMES\tA\tB\tC"] + ([f"NO_OF_FRAMES\t{declared}"] if declared else [])
+    for i, row in enumerate(rows):
+        lines.append(row)
+        if i % 997 == 0:
+            lines += ["", "\r"]
+    path = write_lines(tmp_path / "long.tsv", lines)
+    assert path.stat().st_size > 2 * formats._SPLIT_BYTES
+    halves = read_qtm_tsv(path)
+    monkeypatch.setattr(formats, "_SPLIT_BYTES", 1 << 62)  # one pass, no second thread
+    single = read_qtm_tsv(path)
+    assert halves.n_frames == single.n_frames == len(rows)
+    np.testing.assert_array_equal(halves.positions, single.positions)
+    np.testing.assert_array_equal(halves.positions[-1].ravel(), [float(v) for v in rows[-1].split("\t")])
+
+
+@pytest.mark.parametrize("where", [0.2, 0.9])
+def test_bad_line_in_either_half_names_its_line(tmp_path, where):
+    rows = _long_rows(30_000, seed=1)
+    bad = int(len(rows) * where)
+    rows[bad] = rows[bad].replace("\t", "\tx", 1)
+    path = write_lines(tmp_path / "bad.tsv", ["FREQUENCY\t200", "MARKER_NAMES\tA\tB\tC", *rows])
+    with pytest.raises(InputError) as exc:
+        read_qtm_tsv(path)
+    expect_message(exc, path, "is not a number", line=bad + 3)
+
+
 def test_trailing_tab_on_some_rows_only(tmp_path):
     path = write_lines(tmp_path / "t.tsv", ["FREQUENCY\t100\t", "MARKER_NAMES\tA\tB\t",
                                             "1\t0\t1\t2\t3\t4\t5\t6\t", "2\t0.01\t1\t2\t3\t4\t5\t6"])

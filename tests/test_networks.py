@@ -11,20 +11,7 @@ from imitation.architecture import (
 from imitation.networks import NetShape, elman_backward, elman_forward, n_params, parse_shape
 from imitation.targets import Targets
 from sim.robot import Robot
-
-
-def _sig(z):
-    return 1.0 / (1.0 + np.exp(-z))
-
-
-def _unpack(w, shape: NetShape):
-    i, h, o = shape
-    a = 0
-    w_in = w[a:a + h * i].reshape(h, i); a += h * i
-    w_ctx = w[a:a + h * h].reshape(h, h); a += h * h
-    b_h = w[a:a + h]; a += h
-    w_out = w[a:a + o * h].reshape(o, h); a += o * h
-    return w_in, w_ctx, b_h, w_out, w[a:a + o]
+from _helpers import sigmoid as _sig, unpack_elman as _unpack
 
 
 def _reference_loss(w, shape, xs, target, scale, first, hs_frozen):

@@ -21,6 +21,7 @@ from imitation.config import experiment_names, load_config, resolve, to_toml
 from imitation.targets import SCRIPTS, read_angles_csv
 from imitation.trainer import DETAIL_DOC, load_run, metric_columns, resume, train
 from mocap.files import InputError
+from _helpers import epochs_done as _epochs_done
 
 REPO = Path(__file__).resolve().parents[1]
 YMCA_JOINTS = ("r_shoulder_x", "r_elbow_x", "l_shoulder_x", "l_elbow_x")
@@ -307,14 +308,6 @@ def test_load_run_and_action_generation(tmp_path):
 
 def _dance(*args: str) -> list[str]:
     return [sys.executable, "-m", "imitation.cli", "train", *args]
-
-
-def _epochs_done(run_dir: Path) -> int:
-    try:
-        with np.load(run_dir / "checkpoint.npz", allow_pickle=False) as z:
-            return int(z["epochs_done"])
-    except (OSError, ValueError, KeyError):
-        return -1
 
 
 def test_resume_after_sigkill_is_bit_identical(tmp_path):

@@ -22,23 +22,10 @@ from imitation.targets import Targets, load_targets
 from imitation.trainer import load_run, train
 from mocap.files import InputError
 from sim.robot import Robot
+from _helpers import sigmoid as _sig, unpack_elman as _unpack
 
 BEST = load_config("ks").architecture.variant
 REPO = Path(__file__).resolve().parents[1]
-
-
-def _sig(z):
-    return 1.0 / (1.0 + np.exp(-z))
-
-
-def _unpack(w, shape: NetShape):
-    i, h, o = shape
-    a = 0
-    w_in = w[a:a + h * i].reshape(h, i); a += h * i
-    w_ctx = w[a:a + h * h].reshape(h, h); a += h * h
-    b_h = w[a:a + h]; a += h
-    w_out = w[a:a + o * h].reshape(o, h); a += o * h
-    return w_in, w_ctx, b_h, w_out, w[a:a + o]
 
 
 def _problem(variant: str, learning: str = "online", rp_input: str = "context", steps: int = 24):

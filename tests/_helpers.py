@@ -1,0 +1,33 @@
+"""Small helpers shared by several test files (a NumPy Elman network, checkpoint progress)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from imitation.networks import NetShape
+
+
+def sigmoid(z):
+    return 1.0 / (1.0 + np.exp(-z))
+
+
+def unpack_elman(w, shape: NetShape):
+    """The weight blocks of one Elman network in ``imitation.networks``' flat layout."""
+    i, h, o = shape
+    a = 0
+    w_in = w[a:a + h * i].reshape(h, i); a += h * i
+    w_ctx = w[a:a + h * h].reshape(h, h); a += h * h
+    b_h = w[a:a + h]; a += h
+    w_out = w[a:a + o * h].reshape(o, h); a += o * h
+    return w_in, w_ctx, b_h, w_out, w[a:a + o]
+
+
+def epochs_done(run_dir: Path) -> int:
+    """Epochs in a run's checkpoint, or −1 while there is none (or it is being replaced)."""
+    try:
+        with np.load(run_dir / "checkpoint.npz", allow_pickle=False) as z:
+            return int(z["epochs_done"])
+    except (OSError, ValueError, KeyError):
+        return -1
