@@ -79,7 +79,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 from threadpoolctl import threadpool_limits
 
-from .markers import MarkerTable, Status, release_after
+from .markers import MarkerTable, Status, release_after, transposed
 
 __all__ = [
     "DEFAULT_UNLABELLED",
@@ -178,7 +178,7 @@ def _seen(table: MarkerTable) -> np.ndarray:
     """(markers, frames) bool: sample present. From the status array, which a MarkerTable
     keeps MISSING exactly where a sample is NaN (five times faster than testing the
     positions); marker-major, so that one marker's row is contiguous."""
-    return np.ascontiguousarray((table.status != Status.MISSING).T)
+    return transposed(table.status != Status.MISSING)
 
 
 def _window_free(starts: np.ndarray, ends: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

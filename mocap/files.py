@@ -187,11 +187,12 @@ class OutputSet:
     def write_text(self, name: str, text: str) -> None:
         self.write_bytes(name, text.encode("utf-8"))
 
-    def write_json(self, name: str, obj: Any) -> None:
-        """The stage's report; renamed into place after every other file."""
+    def write_json(self, name: str, obj: Any, *, text: str | None = None) -> None:
+        """The stage's report; renamed into place after every other file. ``text``:
+        ``to_json(obj)`` where the caller has made it already."""
         final = self._final(name)
         tmp = _temp_path(final)
-        tmp.write_text(to_json(obj), encoding="utf-8")
+        tmp.write_text(to_json(obj) if text is None else text, encoding="utf-8")
         self._reports.append((tmp, final))
 
     def commit(self) -> None:

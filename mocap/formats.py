@@ -644,9 +644,10 @@ def _parse_rows(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
     """Parse the data block into (positions (n, m, 3), status (n, m), frame, time).
 
-    The file is read in 16 MiB chunks of whole lines, each parsed by one compiled pass
-    straight into a preallocated array (so about one copy of the data is held). On a bad
-    line, raises InputError with its line number and what is wrong with it.
+    The block is taken in 16 MiB chunks of whole lines (``_chunks``), each parsed by the
+    compiled pass straight into a preallocated array (so about one copy of the data is
+    held), in two halves at once where there are two cores. On a bad line, raises
+    InputError with its line number and what is wrong with it.
     """
     parse = _kernel()
     n_lead = 2 if column_names[0] == "Frame" else 0
@@ -655,34 +656,12 @@ def _parse_rows(
     out = page_backed((capacity, n_data))  # relabelling can give back the fragments' share
     lead = np.empty((capacity, n_lead), dtype=np.float64)
     status = np.empty((capacity, n_data // 3), dtype=np.uint8)
-    buf = np.empty(_CHUNK_BYTES + 1, dtype=np.uint8)
     row = 0
-    have = 0  # bytes in buf not yet parsed
-    buf_offset = offset  # file offset of buf[0]
-    eof = False
     pool = ThreadPoolExecutor(max_workers=1) if (os.cpu_count() or 1) > 1 else None
     with open(path, "rb") as fh, (pool or contextlib.nullcontext()):
-        fh.seek(offset)
-        while not (eof and have == 0):
-            if not eof:
-                if have >= len(buf) - 1:  # one line longer than the buffer: make room
-                    buf = np.concatenate([buf, np.empty(len(buf), dtype=np.uint8)])
-                got = fh.readinto(memoryview(buf)[have:len(buf) - 1])
-                eof = got == 0
-                have += got
-            tail = max(0, have - (1 << 16))
-            nl = np.flatnonzero(buf[tail:have] == 10)
-            if nl.size:
-                stop = tail + int(nl[-1]) + 1
-            elif eof:
-                buf[have] = 10  # the last line has no line end: give it one
-                have += 1
-                stop = have
-            else:
-                continue  # no line end near the end of the buffer: read more
-            done = 0
-            if pool is not None and stop >= _SPLIT_BYTES:
-                row, done = _parse_halves(pool, parse, buf, stop, out, lead, status, row, n_lead, n_data)
+        for buf, done, stop, buf_offset in _chunks(fh, offset):
+            if pool is not None and stop - done >= _SPLIT_BYTES:
+                row, done = _parse_halves(pool, parse, buf, done, stop, out, lead, status, row, n_lead, n_data)
                 if done < 0:  # a bad line at byte -done - 1
                     _explain_bad_line(path, offset, line_no, buf_offset - done - 1, column_names)
             while done < stop:
@@ -692,10 +671,7 @@ def _parse_rows(
                 if state == _FULL:  # more rows than NO_OF_FRAMES promised
                     capacity = capacity + capacity // 2 + 1024
                     out, lead, status = (_grow(a, capacity, row) for a in (out, lead, status))
-            buf[: have - stop] = buf[stop:have]
-            have -= stop
-            buf_offset += stop
-    del buf
+            del buf
     if row < capacity:  # fewer rows than NO_OF_FRAMES promised
         if row < 0.9 * capacity:
             out = _grow(out, row, row)
@@ -709,26 +685,71 @@ def _parse_rows(
     return positions, status, None, None
 
 
+def _chunks(fh, offset: int):
+    """The data block from byte ``offset`` on as (buf, start, stop, file offset of buf[0]):
+    ``buf[start:stop]`` is whole lines, ``buf[stop - 1]`` a line end (one is added to a
+    last line without). Each chunk is parsed before the next is asked for.
+
+    Two 16 MiB buffers take turns: while one chunk is parsed, the next is read into the
+    other by a second thread (reading releases the GIL). Memory-mapping the file instead
+    was slower: its page faults cost more than the copy saves.
+    """
+    fh.seek(offset)
+    bufs = [np.empty(_CHUNK_BYTES + 1, dtype=np.uint8) for _ in range(2)]
+    buf = bufs[0]
+    have = fh.readinto(memoryview(buf)[: len(buf) - 1])  # bytes in buf not yet parsed
+    eof = have == 0
+    buf_offset = offset  # file offset of buf[0]
+    with ThreadPoolExecutor(max_workers=1) as reader:
+        while have:
+            tail = max(0, have - (1 << 16))
+            nl = np.flatnonzero(buf[tail:have] == 10)
+            if nl.size:
+                stop = tail + int(nl[-1]) + 1
+            elif eof:
+                buf[have] = 10  # the last line has no line end: give it one
+                have += 1
+                stop = have
+            else:  # no line end near the end of the buffer: read more
+                if have >= len(buf) - 1:  # one line longer than the buffer: make room
+                    buf = np.concatenate([buf, np.empty(len(buf), dtype=np.uint8)])
+                got = fh.readinto(memoryview(buf)[have:len(buf) - 1])
+                eof = got == 0
+                have += got
+                continue
+            nxt = bufs[1] if buf is bufs[0] else bufs[0]
+            if len(nxt) < len(buf):
+                nxt = np.empty(len(buf), dtype=np.uint8)
+            rest = have - stop
+            nxt[:rest] = buf[stop:have]
+            pending = None if eof else reader.submit(fh.readinto, memoryview(nxt)[rest:len(nxt) - 1])
+            yield buf, 0, stop, buf_offset
+            got = pending.result() if pending is not None else 0
+            eof = eof or got == 0
+            bufs = [buf, nxt]
+            buf, have, buf_offset = nxt, rest + got, buf_offset + stop
+
+
 _SPLIT_BYTES = 1 << 20  # chunks at least this long are parsed as two halves at once
 
 
-def _parse_halves(pool, parse, buf, stop, out, lead, status, row, n_lead, n_data) -> tuple[int, int]:
-    """Parse ``buf[:stop]`` as two halves split at a line end, the second in ``pool``.
+def _parse_halves(pool, parse, buf, start, stop, out, lead, status, row, n_lead, n_data) -> tuple[int, int]:
+    """Parse ``buf[start:stop]`` as two halves split at a line end, the second in ``pool``.
 
     The second half is parsed into the rows after the most the first can fill (its line
-    count), then moved up over what blank lines left empty. Returns (next row, bytes
-    done): ``done`` 0 when the rows might not fit (the caller parses it in one pass, which
-    grows the arrays), ``-(b + 1)`` for a bad line at byte b.
+    count), then moved up over what blank lines left empty. Returns (next row, where it
+    stopped): ``start`` when the rows might not fit (the caller parses it in one pass,
+    which grows the arrays), ``-(b + 1)`` for a bad line at byte b.
     """
-    ends = buf[:stop] == 10
-    mid = stop // 2
-    mid += int(np.argmax(ends[mid:])) + 1  # buf[stop - 1] is a line end, so one exists
-    lines_first = int(np.count_nonzero(ends[:mid]))
+    ends = buf[start:stop] == 10
+    half = (stop - start) // 2
+    mid = start + half + int(np.argmax(ends[half:])) + 1  # buf[stop - 1] is a line end
+    lines_first = int(np.count_nonzero(ends[:mid - start]))
     second = row + lines_first
-    if mid >= stop or second + int(np.count_nonzero(ends[mid:])) > out.shape[0]:
-        return row, 0
+    if mid >= stop or second + int(np.count_nonzero(ends[mid - start:])) > out.shape[0]:
+        return row, start
     later = pool.submit(parse, buf, mid, stop, out, lead, status, second, n_lead, n_data, _POW10)
-    row_a, done_a, state_a = parse(buf, 0, mid, out, lead, status, row, n_lead, n_data, _POW10)
+    row_a, done_a, state_a = parse(buf, start, mid, out, lead, status, row, n_lead, n_data, _POW10)
     row_b, done_b, state_b = later.result()
     if state_a != _OK:
         return row_a, -done_a - 1

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from .cleaning import DEFAULT_UNLABELLED, fill_gaps, relabel_fragments
-from .files import InputError, OutputSet, close_rrd, open_rrd, safe_name, segment_strips
+from .files import InputError, OutputSet, close_rrd, open_rrd, safe_name, segment_strips, to_json
 from .formats import read_recording
 from .markers import MarkerTable, Status, skeleton_edges, write_markers
 
@@ -105,22 +105,26 @@ def ingest(
         # only its names and metadata, which neither step changes
         relabelled, relabel_report = relabel_fragments(recorded, pattern.pattern, copy=False)
         filled, gaps = fill_gaps(relabelled, max_gap, unlabelled=pattern.pattern, copy=False)
+        rrd_path = out.path(f"{name}.ingest.rrd") if rrd else None
+
+        def recording_and_report() -> tuple[dict, str]:
+            report = ingest_report(recorded, filled, relabel_report, gaps, max_gap, pattern.pattern)
+            if rrd_path is not None:
+                report["rrd_stride"] = log_markers_rrd(filled, rrd_path, title=name)
+            report["outputs"] = {
+                "markers": f"{name}.markers.parquet",
+                "report": f"{name}.ingest.json",
+                "rrd": f"{name}.ingest.rrd" if rrd else None,
+            }
+            return report, to_json(report)
+
         # the recording and the report are made in a second thread while the Parquet is
         # encoded (its compression releases the GIL)
         with ThreadPoolExecutor(max_workers=1) as pool:
-            if rrd:
-                stride = pool.submit(log_markers_rrd, filled, out.path(f"{name}.ingest.rrd"), title=name)
-            report = pool.submit(ingest_report, recorded, filled, relabel_report, gaps, max_gap, pattern.pattern)
+            made = pool.submit(recording_and_report)
             write_markers(filled, out.path(f"{name}.markers.parquet"))
-            report = report.result()
-            if rrd:
-                report["rrd_stride"] = stride.result()
-        report["outputs"] = {
-            "markers": f"{name}.markers.parquet",
-            "report": f"{name}.ingest.json",
-            "rrd": f"{name}.ingest.rrd" if rrd else None,
-        }
-        out.write_json(f"{name}.ingest.json", report)
+            report, report_text = made.result()
+        out.write_json(f"{name}.ingest.json", report, text=report_text)
     out_dir = Path(out_dir)
     return IngestResult(
         table=filled,

@@ -34,6 +34,7 @@ __all__ = [
     "AXES",
     "page_backed",
     "release_after",
+    "transposed",
 ]
 
 AXES = ("X", "Y", "Z")
@@ -251,7 +252,7 @@ def _column_names(names: list[str]) -> list[str]:
 ROW_GROUP = 65_536
 
 
-def _transposed(block: np.ndarray, tile: int = 1024) -> np.ndarray:
+def transposed(block: np.ndarray, tile: int = 1024) -> np.ndarray:
     """``block.T`` as a C-contiguous array, copied in tiles of rows that stay in cache
     (three times faster than one ``ascontiguousarray`` of a whole row group)."""
     out = np.empty(block.shape[::-1], dtype=block.dtype)
@@ -298,8 +299,8 @@ def write_markers(table: MarkerTable, path: str | os.PathLike) -> None:
                           use_byte_stream_split=_column_names(table.names)) as writer:
         for lo in range(0, max(table.n_frames, 1), ROW_GROUP):
             hi = min(lo + ROW_GROUP, table.n_frames)
-            xyz = _transposed(table.positions[lo:hi].reshape(hi - lo, -1))  # (3M, rows)
-            status = _transposed(table.status[lo:hi])  # (M, rows)
+            xyz = transposed(table.positions[lo:hi].reshape(hi - lo, -1))  # (3M, rows)
+            status = transposed(table.status[lo:hi])  # (M, rows)
             arrays = [pa.array(frames[lo:hi]), pa.array(times[lo:hi])]
             arrays += [pa.array(col) for col in xyz] + [pa.array(col) for col in status]
             writer.write_table(pa.Table.from_arrays(arrays, schema=schema))

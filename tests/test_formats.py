@@ -150,15 +150,19 @@ def _long_rows(n: int, seed: int = 0) -> list[str]:
 @pytest.mark.parametrize("declared", [None, 100])
 def test_long_file_parsed_in_halves_matches_a_single_pass(tmp_path, monkeypatch, declared):
     """Blank lines (LF and CRLF) everywhere, so the second half's rows move up; NO_OF_FRAMES
-    absent or far too small, so the halves must not overrun the arrays."""
+    absent or far too small, so the halves must not overrun the arrays; chunks of 256 KiB,
+    so there are several and lines cross their ends."""
+    monkeypatch.setattr(formats, "_CHUNK_BYTES", 1 << 18)
+    monkeypatch.setattr(formats, "_SPLIT_BYTES", 1 << 16)
     rows = _long_rows(30_000)
     lines = ["FREQUENCY\t200", "MARKER_NAMES\tA\tB\tC"] + ([f"NO_OF_FRAMES\t{declared}"] if declared else [])
     for i, row in enumerate(rows):
-        lines.append(row)
+        lines.append(row + ("\r" if i % 2 else ""))  # CRLF and LF line ends
         if i % 997 == 0:
             lines += ["", "\r"]
     path = write_lines(tmp_path / "long.tsv", lines)
-    assert path.stat().st_size > 2 * formats._SPLIT_BYTES
+    path.write_bytes(path.read_bytes()[:-1])  # no line end after the last row
+    assert path.stat().st_size > 8 * formats._CHUNK_BYTES
     halves = read_qtm_tsv(path)
     monkeypatch.setattr(formats, "_SPLIT_BYTES", 1 << 62)  # one pass, no second thread
     single = read_qtm_tsv(path)
