@@ -6,7 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from imitation.networks import NetShape
+from imitation.architecture import FWD, INV, RP
+from imitation.networks import NetShape, n_params
 
 
 def sigmoid(z):
@@ -31,3 +32,15 @@ def epochs_done(run_dir: Path) -> int:
             return int(z["epochs_done"])
     except (OSError, ValueError, KeyError):
         return -1
+
+
+def weight_offsets(spec) -> dict:
+    """Where each network's weights start in the flat weight vector: {(module, kind): offset},
+    modules in order, each forward, inverse, predictor (``imitation.architecture``'s layout)."""
+    shapes = {FWD: spec.forward, INV: spec.inverse, RP: spec.rp}
+    offs, off = {}, 0
+    for i in range(spec.n_modules):
+        for kind in (FWD, INV, RP):
+            offs[i, kind] = off
+            off += n_params(shapes[kind])
+    return offs

@@ -11,7 +11,7 @@ from imitation.architecture import (
 from imitation.networks import NetShape, elman_backward, elman_forward, n_params, parse_shape
 from imitation.targets import Targets
 from sim.robot import Robot
-from _helpers import sigmoid as _sig, unpack_elman as _unpack
+from _helpers import sigmoid as _sig, unpack_elman as _unpack, weight_offsets
 
 
 def _reference_loss(w, shape, xs, target, scale, first, hs_frozen):
@@ -136,11 +136,7 @@ def _small_problem(coupling="paired", depth=1, steps=25):
 def _reference_epoch(spec, robot, targets, w):
     """SPEC §5 written plainly in NumPy with ``Robot.step``: the oracle for ``run_epoch``."""
     shapes = {FWD: spec.forward, INV: spec.inverse, RP: spec.rp}
-    offs, off = {}, 0
-    for i in range(spec.n_modules):
-        for kind in (FWD, INV, RP):
-            offs[i, kind] = off
-            off += n_params(shapes[kind])
+    offs = weight_offsets(spec)
     K, M, sigma, P = spec.feedback_gain, spec.output_gain, spec.sigma, spec.error_proportion
     rates = {FWD: spec.rate_forward, INV: spec.rate_inverse, RP: spec.rate_rp}
     n, T = spec.n_modules, targets.steps

@@ -22,7 +22,7 @@ from imitation.targets import Targets, load_targets
 from imitation.trainer import load_run, train
 from mocap.files import InputError
 from sim.robot import Robot
-from _helpers import sigmoid as _sig, unpack_elman as _unpack
+from _helpers import sigmoid as _sig, unpack_elman as _unpack, weight_offsets
 
 BEST = load_config("ks").architecture.variant
 REPO = Path(__file__).resolve().parents[1]
@@ -48,11 +48,8 @@ def _reference(spec: ArchitectureSpec, targets: Targets, w: np.ndarray, epochs: 
     """The variants' equations (architecture docstring) in plain NumPy with ``Robot.step``."""
     s = VARIANT_SCHEMES[spec.variant]
     shapes = {FWD: spec.forward, INV: spec.inverse, RP: spec.rp}
-    offs, off = {}, 0
-    for i in range(spec.n_modules):
-        for kind in (FWD, INV, RP):
-            offs[i, kind] = off
-            off += n_params(shapes[kind])
+    offs = weight_offsets(spec)
+    off = sum(n_params(shapes[kind]) for _, kind in offs)  # the networks' weights; then the state
     n, T, K, M, P = spec.n_modules, targets.steps, spec.feedback_gain, spec.output_gain, spec.error_proportion
     rates = {FWD: spec.rate_forward, INV: spec.rate_inverse, RP: spec.rate_rp}
     robot = Robot(targets.joints)
