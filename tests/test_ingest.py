@@ -255,3 +255,17 @@ def test_real_subprocess_error_has_no_traceback(tmp_path):
     assert proc.returncode == 2
     assert proc.stdout == "" and proc.stderr.count("\n") == 1 and proc.stderr.startswith("error: ")
     assert "Traceback" not in proc.stderr
+
+
+def test_segment_strips_equal_reruns_own_conversion():
+    """The stick figure's bones are built as one Arrow array; Rerun must read them as it
+    reads the same strips converted its own (slow) way."""
+    import rerun as rr
+
+    from mocap.files import segment_strips
+
+    seg = np.random.default_rng(0).normal(0, 500, (37, 2, 3)).astype(np.float32)
+    ours = rr.components.LineStrip3DBatch(segment_strips(seg)).as_arrow_array()
+    theirs = rr.components.LineStrip3DBatch(seg).as_arrow_array()
+    assert ours.equals(theirs)
+    assert len(ours) == 37 and ours[5].values.to_pylist()[1] == pytest.approx(seg[5, 1].tolist())
