@@ -195,7 +195,8 @@ def log_markers_rrd(table: MarkerTable, path: str | Path, *, title: str = "inges
                 rrb.TextLogView(name="events", origin="/events"),
                 row_shares=[4, 1],
             ),
-            rrb.Tabs(*[rrb.TimeSeriesView(name=f"{axis} (mm)", origin=f"/series/{axis}") for axis in "XYZ"]),
+            # stacked, so X, Y and Z are seen together (in tabs, headless screenshots drew them empty)
+            rrb.Vertical(*[rrb.TimeSeriesView(name=f"{axis} (mm)", origin=f"/series/{axis}") for axis in "XYZ"]),
             column_shares=[3, 2],
         ),
         collapse_panels=True,
