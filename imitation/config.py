@@ -24,10 +24,10 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping, Sequence, get_args, get_origin, get_type_hints
 
-from mocap.files import InputError
+from mocap.files import InputError, parse_toml, read_text_file
 from sim.joints import JOINT_NAMES, joint
 
-from .architecture import COUPLINGS, LEARNING_MODES, RP_INPUTS, VARIANT_SCHEMES, VARIANTS, ArchitectureSpec
+from .architecture import COUPLINGS, LEARNING_MODES, RP_INPUTS, VARIANTS, ArchitectureSpec
 from .metrics import HypothesisThresholds
 from .networks import parse_shape
 
@@ -151,17 +151,7 @@ def _read_source(name_or_path: str | Path) -> tuple[str, str, str]:
     """(label for errors, TOML text, default experiment name) of a name or a file."""
     text_path = Path(name_or_path)
     if str(name_or_path).endswith(".toml") or text_path.exists():
-        try:
-            raw = text_path.read_bytes()
-        except FileNotFoundError:
-            raise InputError(text_path, "config file not found") from None
-        except OSError as exc:
-            raise InputError(text_path, f"cannot read config file ({exc.strerror})") from None
-        try:
-            text = raw.decode("utf-8-sig")
-        except UnicodeDecodeError as exc:
-            raise InputError(text_path, f"config file is not UTF-8 text (byte {exc.start})") from None
-        return str(text_path), text, text_path.stem
+        return str(text_path), read_text_file(text_path, "config file"), text_path.stem
     names = experiment_names()
     if str(name_or_path) not in names:
         raise InputError(None, f"unknown experiment {str(name_or_path)!r}; experiments are: {', '.join(names)} (or a CONFIG.toml)")
@@ -200,11 +190,7 @@ def load_config(
     values are ignored. Raises ``InputError`` for anything wrong.
     """
     label, text, stem = _read_source(name_or_path)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        m = re.search(r"line (\d+)", str(exc))
-        raise InputError(label, f"not valid TOML: {exc}", line=int(m.group(1)) if m else None) from None
+    data = parse_toml(text, label)
     config = replace(_build(data, label, text), source=label + (" with --set" if overrides else ""))
     if "experiment" not in data:
         config = replace(config, experiment=stem)

@@ -27,14 +27,13 @@ from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 
-import tomllib
 
 import numpy as np
 import pandas as pd
 
 from sim.joints import JOINT_NAMES, joint as robot_joint
 
-from .files import InputError, OutputSet, close_rrd, open_rrd, safe_name, segment_strips
+from .files import InputError, OutputSet, close_rrd, open_rrd, parse_toml, read_text_file, safe_name, segment_strips
 from .markers import Event, MarkerTable, marker_names, read_markers, skeleton_edges
 from .resample import METHODS, Resampler, finite_runs
 
@@ -477,28 +476,7 @@ def load_spec(path: str | Path, markers=None, recording: str | Path | None = Non
     found) the line.
     """
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise InputError(path, "no such angle spec file") from None
-    except OSError as exc:
-        raise InputError(path, f"cannot read the spec ({exc.strerror})") from None
-    if raw.startswith(b"\xef\xbb\xbf"):
-        raw = raw[3:]
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise InputError(path, f"not UTF-8 text (byte {exc.start})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        msg = str(exc)
-        m = re.search(r"\(at line (\d+), column \d+\)", msg)
-        line = int(m.group(1)) if m else None
-        what = re.sub(r" ?\(at .*?\)", "", msg)
-        raise InputError(path, f"not valid TOML: {what}", line=line) from None
-    except RecursionError:
-        raise InputError(path, "not valid TOML: nested too deeply") from None
+    data = parse_toml(read_text_file(path, "angle spec file"), path)
     name = path.name.removesuffix(".toml")
     spec = _Loader(path, str(path)).spec(data, name)
     if markers is not None:
