@@ -176,7 +176,7 @@ class Resampler:
         Passband to 80 % of the lower Nyquist frequency, ≥ 60 dB down from that Nyquist
         frequency on (so nothing that would alias survives), Kaiser window.
         """
-        up, down = self.up, self.down
+        up = self.up
         fs_up = self.source_hz * up
         nyq_low = min(self.source_hz, self.target_hz) / 2
         width = (1 - _PASSBAND) * nyq_low / (fs_up / 2)  # transition width, fraction of Nyquist
