@@ -111,10 +111,7 @@ def _random_q(n: int, seed: int = 0) -> dict[str, np.ndarray]:
 
 
 def _truth() -> pd.DataFrame:
-    path = Path(__file__).resolve().parents[1] / "data" / "raw" / "ymca.truth.parquet"
-    if not path.exists():
-        pytest.skip(f"{path} not found (run `dance synth ymca`)")
-    return pd.read_parquet(path)
+    return pd.read_parquet(Path(__file__).resolve().parents[1] / "data" / "raw" / "ymca.truth.parquet")
 
 
 def _table_from_truth(truth: pd.DataFrame, noise: float = 1.0, seed: int = 3) -> MarkerTable:
@@ -343,13 +340,9 @@ def test_unfilled_gap_leaves_nan_only_in_its_span_and_is_reported(tmp_path):
 
 
 def test_ymca_from_raw_through_ingest(tmp_path):
-    try:
-        from mocap.ingest import ingest
-    except ImportError as exc:
-        pytest.skip(f"mocap.ingest not available yet ({exc})")
+    from mocap.ingest import ingest
+
     raw = Path(__file__).resolve().parents[1] / "data" / "raw" / "ymca.tsv"
-    if not raw.exists():
-        pytest.skip(f"{raw} not found (run `dance synth ymca`)")
     truth = _truth()
     ing = ingest(raw, tmp_path, rrd=False)
     res = angles_stage(ing.markers_path, rrd=False)
@@ -363,10 +356,8 @@ def test_ymca_from_raw_through_ingest(tmp_path):
 
 
 def test_tennis_serve_gives_finite_arm_angles_within_range(shared_data, tmp_path):
-    try:
-        from mocap.formats import read_c3d
-    except ImportError:
-        pytest.skip("mocap.formats.read_c3d is not there yet")
+    from mocap.formats import read_c3d
+
     table = read_c3d(shared_data / "kinematics_tennis_serve.c3d")
     write_markers(table, tmp_path / "serve.markers.parquet")
     res = angles_stage(tmp_path / "serve.markers.parquet", rrd=False)

@@ -22,9 +22,8 @@ from mocap.cleaning import (
     fill_gaps,
     relabel_fragments,
 )
+from mocap.formats import read_c3d
 from mocap.markers import MarkerTable, Status
-
-read_c3d = pytest.importorskip("mocap.formats", reason="mocap.formats is missing").read_c3d
 
 ARM = ["RSHO", "RUPA", "RELB", "RFRM", "RWRA", "RWRB", "RFIN", "LUPA", "LELB", "LWRA"]
 
@@ -333,8 +332,6 @@ def test_relabel_without_fragments_and_custom_pattern():
 
 def test_ymca_capture_relabel_and_fill_against_truth(repo):
     raw, truth_path = repo / "data" / "raw" / "ymca.tsv", repo / "data" / "raw" / "ymca.truth.parquet"
-    if not raw.exists() or not truth_path.exists():
-        pytest.skip("data/raw/ymca.tsv not generated (dance synth ymca)")
     from mocap.formats import read_qtm_tsv
 
     table = read_qtm_tsv(raw)

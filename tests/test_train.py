@@ -145,15 +145,8 @@ def test_ymca_angles_csv_errors(tmp_path):
 
 def test_ymca_angles_are_produced_from_the_raw_capture(tmp_path, monkeypatch):
     """`dance train ymca` on a fresh clone: the angles CSV is made from data/raw/ymca.tsv."""
-    pytest.importorskip("mocap.angles")
-    try:
-        from mocap.angles import angles_stage  # noqa: F401
-        from mocap.ingest import ingest  # noqa: F401
-    except ImportError as exc:
-        pytest.skip(f"capture pipeline not available: {exc}")
     raw = REPO / "data" / "raw" / "ymca.tsv"
-    if not raw.exists():
-        pytest.skip("data/raw/ymca.tsv not generated (dance synth ymca)")
+    assert raw.exists(), "data/raw/ymca.tsv is shipped with the project"
     (tmp_path / "data" / "raw").mkdir(parents=True)
     (tmp_path / "data" / "raw" / "ymca.tsv").write_bytes(raw.read_bytes())
     monkeypatch.chdir(tmp_path)
