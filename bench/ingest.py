@@ -132,6 +132,7 @@ def main() -> None:
 
     import pandas as pd
 
+    from mocap.angles import angles_stage
     from mocap.ingest import ingest
 
     work = Path(tempfile.mkdtemp(prefix="dance-bench-"))
@@ -143,19 +144,13 @@ def main() -> None:
 
         # memory first, on a cold process state: ingest then angles
         marker_bytes = facts["frames"] * facts["markers"] * 3 * 8
-        angles_s = None
         with PeakRSS() as mem:
             result = ingest(raw, work / "out", "long")
             del result
             ingest_peak = mem.phase()
-            try:
-                from mocap.angles import angles_stage
-            except ImportError:
-                angles_stage = None
-            if angles_stage is not None:
-                t = time.perf_counter()
-                angles_stage(work / "out" / "long.markers.parquet", work / "out")
-                angles_s = time.perf_counter() - t
+            t = time.perf_counter()
+            angles_stage(work / "out" / "long.markers.parquet", work / "out")
+            angles_s = time.perf_counter() - t
             angles_peak = mem.phase()
         peak_ratio = (mem.peak - mem.base) / marker_bytes
 
@@ -174,7 +169,7 @@ def main() -> None:
             "read_csv_s": round(min(read_times), 3),
             "ingest_s": round(min(ingest_times), 3),
             "ratio_ingest_over_read_csv": round(min(ingest_times) / min(read_times), 3),
-            "angles_s": None if angles_s is None else round(angles_s, 3),
+            "angles_s": round(angles_s, 3),
             "marker_array_mb": round(marker_bytes / 1e6, 1),
             "peak_memory_mb": round((mem.peak - mem.base) / 1e6, 1),
             "peak_memory_ratio": round(peak_ratio, 3),

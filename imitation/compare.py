@@ -277,14 +277,11 @@ def _run_all(experiment: str, todo: list[tuple[RunSpec, Path, str]], epochs_of: 
 
 
 def _figures(run_dir: Path) -> None:
-    """``dance analyze`` of a finished run, once (skipped when imitation.analysis is missing)."""
-    if (run_dir / "figures" / "figures.json").is_file():
-        return
-    try:
-        from .analysis import analyze
-    except ImportError:
-        return
-    analyze(run_dir)
+    """``dance analyze`` of a finished run, once."""
+    from .analysis import analyze
+
+    if not (run_dir / "figures" / "figures.json").is_file():
+        analyze(run_dir)
 
 
 def compare(experiment: str, variants: str, seeds: int, *, epochs: int | None = None, out: str | Path | None = None,

@@ -195,12 +195,9 @@ def _produce_angles(path: Path, raw: Path) -> None:
     if not raw.exists():
         raise InputError(path, f"joint-angle file not found, and neither is the raw capture {raw} it is made from "
                                "(generate it with `dance synth ymca`)")
-    try:
-        from mocap.angles import angles_stage
-        from mocap.ingest import ingest
-    except ImportError as exc:
-        raise InputError(path, f"joint-angle file not found and the capture pipeline is unavailable ({exc}); "
-                               f"run `dance ingest {raw}` and `dance angles`") from None
+    from mocap.angles import angles_stage
+    from mocap.ingest import ingest
+
     markers = ingest(raw, path.parent, raw.stem.split(".")[0])
     angles_stage(markers.markers_path, path.parent)
     if not path.exists():
