@@ -903,6 +903,7 @@ class Imitator:
         self._targets_scaled = np.ascontiguousarray(robot.scale(targets.angles))
         self._context = np.ascontiguousarray(targets.context_signal())
         self.log = EpochLog.empty(spec, targets.steps)
+        self._logs = {targets.steps: self.log}  # one log per sequence length imitated
 
     @property
     def targets_scaled(self) -> np.ndarray:
@@ -923,22 +924,44 @@ class Imitator:
         learnt = self.weights[self.spec.n_net_params] if self.spec.n_state else 0.0
         return epoch_sigma(self.spec, float(learnt))
 
-    def constant_context(self) -> np.ndarray:
+    def constant_context(self, targets: Targets | None = None) -> np.ndarray:
         """(T, C) the constant control input (1/C, …, 1/C) in place of the context.
+
+        Parameters
+        ----------
+        targets
+            The targets it is for (their T); None: this imitator's.
 
         Returns
         -------
         np.ndarray
-            The input of ``targets.context = "constant"``, for this imitator's targets.
+            The input of ``targets.context = "constant"``.
         """
-        return np.full((self.targets.steps, len(self.targets.labels)), 1.0 / len(self.targets.labels))
+        targets = self.targets if targets is None else targets
+        return np.full((targets.steps, len(targets.labels)), 1.0 / len(targets.labels))
+
+    def _bound(self, targets: Targets | None) -> tuple[Targets, np.ndarray, np.ndarray, np.ndarray, EpochLog]:
+        """(targets, scaled, radians, context signal, log) of the sequence an epoch imitates."""
+        if targets is None or targets is self.targets:
+            return self.targets, self._targets_scaled, self._targets_rad, self._context, self.log
+        if targets.joints != self.targets.joints or len(targets.labels) != len(self.targets.labels):
+            raise ValueError(f"targets over {targets.joints} with {len(targets.labels)} contexts do not fit an "
+                             f"imitator of {self.targets.joints} with {len(self.targets.labels)}")
+        log = self._logs.get(targets.steps)
+        if log is None:
+            log = self._logs[targets.steps] = EpochLog.empty(self.spec, targets.steps)
+        rad = np.ascontiguousarray(targets.angles, dtype=np.float64)
+        return (targets, np.ascontiguousarray(self.robot.scale(rad)), rad,
+                np.ascontiguousarray(targets.context_signal()), log)
 
     def epoch(self, learn: bool = True, feedforward: bool = True, feedback_gain: float | None = None,
-              context: np.ndarray | None = None) -> EpochLog:
+              context: np.ndarray | None = None, targets: Targets | None = None) -> EpochLog:
         """Run one epoch from ``targets.initial``.
 
-        ``feedback_gain`` and ``context`` hold for this epoch only (they are arguments of
-        ``run_epoch``, nothing is stored); left out, the epoch is the configured one.
+        ``feedback_gain``, ``context`` and ``targets`` hold for this epoch only (they are
+        arguments of ``run_epoch``, nothing is stored); left out, the epoch is the
+        configured one. Other targets (a training curriculum's movement order, one movement
+        alone) share the weights; only their arrays and a log of their T are made.
 
         Parameters
         ----------
@@ -952,25 +975,35 @@ class Imitator:
         context
             (T, C) the predictors' input y_t in place of the targets' context signal,
             e.g. ``constant_context()``.
+        targets
+            The sequence to imitate in place of ``self.targets`` (same joints and
+            contexts, any T), the robot starting at its ``initial``.
 
         Returns
         -------
         EpochLog
-            ``self.log``, overwritten by the next epoch.
+            The log of T steps (``self.log`` for this imitator's T), overwritten by the next
+            epoch of that T.
+
+        Raises
+        ------
+        ValueError
+            When ``context`` or ``targets`` does not fit.
         """
         fp = self._fp
         if feedback_gain is not None:  # K and K_end both: a faded K gives it too
             fp = fp.copy()
             fp[FP_K] = fp[FP_K_END] = feedback_gain
-        signal = self._context if context is None else np.ascontiguousarray(context, dtype=np.float64)
-        if signal.shape != self._context.shape:
-            raise ValueError(f"expected a context of shape {self._context.shape}, got {signal.shape}")
-        self.robot.reset(self.targets.initial)
-        run_epoch(self.weights, self._grad, self._nets, self._ip, fp, self._targets_scaled,
-                  self._targets_rad, signal, self._plant, self.log, bool(learn), bool(feedforward))
-        return self.log
+        targets, scaled, rad, own_context, log = self._bound(targets)
+        signal = own_context if context is None else np.ascontiguousarray(context, dtype=np.float64)
+        if signal.shape != own_context.shape:
+            raise ValueError(f"expected a context of shape {own_context.shape}, got {signal.shape}")
+        self.robot.reset(targets.initial)
+        run_epoch(self.weights, self._grad, self._nets, self._ip, fp, scaled, rad, signal, self._plant, log,
+                  bool(learn), bool(feedforward))
+        return log
 
-    def imitate(self, mode: str) -> EpochLog:
+    def imitate(self, mode: str, targets: Targets | None = None) -> EpochLog:
         """One action-generation epoch (learning off) in one of ``TEST_MODES``.
 
         Parameters
@@ -978,11 +1011,13 @@ class Imitator:
         mode
             ``feedback`` (as trained), ``feedforward`` (K = 0: the inverse models alone) or
             ``no_context`` (the predictors get ``constant_context()``).
+        targets
+            Another sequence to imitate (``epoch``); None: this imitator's.
 
         Returns
         -------
         EpochLog
-            ``self.log``, overwritten by the next epoch.
+            As ``epoch``, overwritten by the next epoch.
 
         Raises
         ------
@@ -993,4 +1028,4 @@ class Imitator:
             raise ValueError(f"unknown mode {mode!r}; modes are {', '.join(TEST_MODES)}")
         feedback, given_context = TEST_MODES[mode]
         return self.epoch(learn=False, feedback_gain=None if feedback else 0.0,
-                          context=None if given_context else self.constant_context())
+                          context=None if given_context else self.constant_context(targets), targets=targets)

@@ -37,6 +37,7 @@ from .networks import parse_shape
 
 __all__ = [
     "CONTEXT_SIGNALS",
+    "CURRICULA",
     "LEARNING_MODES",
     "TARGET_SOURCES",
     "ArchitectureSection",
@@ -49,11 +50,14 @@ __all__ = [
     "experiment_names",
     "load_config",
     "resolve",
+    "resolve_curriculum",
     "to_toml",
 ]
 
 TARGET_SOURCES = ("ks", "cheerleader", "angles")
 CONTEXT_SIGNALS = ("movements", "constant")
+#: What each training epoch imitates (``imitation.curriculum``).
+CURRICULA = ("fixed", "shuffled", "sequential")
 MAX_MOVEMENT_STEPS = 100_000
 MAX_MODULES = 64
 MAX_HIDDEN = 1024
@@ -190,6 +194,13 @@ class RunSection:
     # checkpoint.npz + metrics.csv every N epochs and at the end
     checkpoint_every: int = field(default=100, metadata=meta(ge=1, rule="must be at least 1"))
     rrd: bool = True  # write recording.rrd
+    # what each epoch imitates (imitation/curriculum.py): "fixed" (the whole sequence in its
+    # order) | "shuffled" (the movements in an order drawn per epoch from (seed, epoch)) |
+    # "sequential" (one movement after another, curriculum_epochs epochs each)
+    curriculum: str = field(default="fixed", metadata=meta(choices=CURRICULA))
+    # E, epochs per movement of the "sequential" curriculum; None: epochs // movements
+    # (resolve_curriculum writes it, and epochs = movements × E, into config.toml)
+    curriculum_epochs: int | None = field(default=None, metadata=meta(ge=1, le=MAX_EPOCHS))
 
 
 @dataclass(frozen=True)
@@ -290,6 +301,7 @@ def _from_data(data: Mapping[str, Any], label: str, text: str | None = None) -> 
     _check_robot(config.robot, fail)
     _check_targets(config.targets, fail)
     _check_nets(config.architecture, len(config.robot.active), fail)
+    _check_run(config.run, fail)
     _check_hypotheses(config.hypotheses, fail)
     return config
 
@@ -390,6 +402,11 @@ def _check_nets(a: ArchitectureSection, joints: int, fail) -> None:
                 fail(f"architecture.{key}", _size_message(value, key, joints, shape.n_in))
 
 
+def _check_run(r: RunSection, fail) -> None:
+    if r.curriculum_epochs is not None and r.curriculum != "sequential":
+        fail("run.curriculum_epochs", f'only applies to run.curriculum = "sequential", not {r.curriculum!r}')
+
+
 def _check_hypotheses(h: HypothesisThresholds, fail) -> None:
     for key in ("h1_nmi", "h2_boundary_f1", "h3_corr", "h3_spread"):
         if not 0 <= getattr(h, key) <= 1:
@@ -455,6 +472,50 @@ def resolve(config: ExperimentConfig, n_contexts: int) -> ExperimentConfig:
         **nets,
     )
     return replace(config, architecture=resolved)
+
+
+def resolve_curriculum(config: ExperimentConfig, n_movements: int) -> ExperimentConfig:
+    """Fill the ``sequential`` curriculum's epochs per movement once the movements are known.
+
+    E = ``run.curriculum_epochs``, or ``run.epochs // n_movements`` where it is not given;
+    the run then has ``n_movements × E`` epochs (``run.epochs`` set to that: without E given,
+    up to ``n_movements − 1`` epochs of ``run.epochs`` are dropped so every movement has as
+    many). Other curricula are returned as they are.
+
+    Parameters
+    ----------
+    config
+        A loaded config.
+    n_movements
+        The movements (contiguous context segments) of the targets.
+
+    Returns
+    -------
+    ExperimentConfig
+        With ``run.curriculum_epochs`` and ``run.epochs`` filled in for ``sequential``.
+
+    Raises
+    ------
+    InputError
+        When ``run.epochs`` is fewer than the movements, or a given E × movements is not
+        ``run.epochs``.
+    """
+    r = config.run
+    if r.curriculum != "sequential":
+        return config
+    if r.curriculum_epochs is None:
+        if r.epochs < n_movements:
+            raise InputError(config.source, f"run.epochs = {r.epochs} is fewer than the {n_movements} movements of "
+                                            "the sequential curriculum (each needs at least one epoch)")
+        each = r.epochs // n_movements
+    else:
+        each = r.curriculum_epochs
+        if each * n_movements != r.epochs:
+            raise InputError(config.source, f"run.curriculum_epochs = {each} × {n_movements} movements is "
+                                            f"{each * n_movements} epochs, but run.epochs = {r.epochs}: give "
+                                            f"run.epochs = {each * n_movements}, or leave run.curriculum_epochs "
+                                            "out (run.epochs // movements each)")
+    return replace(config, run=replace(r, curriculum_epochs=each, epochs=each * n_movements))
 
 
 def architecture_spec(config: ExperimentConfig, n_contexts: int) -> ArchitectureSpec:

@@ -52,7 +52,7 @@ from __future__ import annotations
 
 import contextlib
 import io
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -65,6 +65,7 @@ from dance.core.errors import InputError
 from dance.core.rrd import close_rrd, open_rrd
 
 from .architecture import EpochLog, Imitator
+from .curriculum import movement_segments, reorder_targets
 from .metrics import context_assignment, detail_hypotheses, epoch_mode_numbers
 from .recording import log_epoch_steps, robot_drawings, style_step_series
 from .rundir import EvalMovement, EvalRecognition, EvalReference, EvalReport, ModeNumbers, RunDir, metric_columns
@@ -97,26 +98,8 @@ MODES: dict[str, tuple[str, bool]] = {
 }
 
 # ------------------------------------------------------------------ movement reordering
-
-
-def movement_segments(context: np.ndarray) -> list[tuple[int, int, int]]:
-    """The contiguous movements of a context sequence.
-
-    Parameters
-    ----------
-    context
-        The context index per step.
-
-    Returns
-    -------
-    list[tuple[int, int, int]]
-        (start, end exclusive, context index) per movement, in order.
-    """
-    context = np.asarray(context)
-    cuts = np.flatnonzero(context[1:] != context[:-1]) + 1
-    starts = np.concatenate([[0], cuts]).astype(int)
-    ends = np.concatenate([cuts, [context.size]]).astype(int)
-    return [(int(s), int(e), int(context[s])) for s, e in zip(starts, ends)]
+# ``movement_segments`` and ``reorder_targets`` are ``imitation.curriculum``'s (training
+# reorders movements too), named here as well.
 
 
 def movement_order(n_movements: int, seed: int) -> list[int]:
@@ -146,38 +129,6 @@ def movement_order(n_movements: int, seed: int) -> list[int]:
     if np.array_equal(order, np.arange(n_movements)):
         order = np.roll(order, 1)
     return [int(k) for k in order]
-
-
-def reorder_targets(targets: Targets, order: list[int]) -> Targets:
-    """``targets`` with its movements in another order.
-
-    Each movement keeps its angles and its context; the robot starts where the
-    demonstrator was when the new first movement began in the original sequence.
-
-    Parameters
-    ----------
-    targets
-        The trained targets.
-    order
-        A permutation of the indices of ``movement_segments(targets.context)``.
-
-    Returns
-    -------
-    Targets
-        The reordered targets.
-
-    Raises
-    ------
-    ValueError
-        When ``order`` is not a permutation of the movements.
-    """
-    segments = movement_segments(targets.context)
-    if sorted(order) != list(range(len(segments))):
-        raise ValueError(f"order {order} is not a permutation of {len(segments)} movements")
-    rows = np.concatenate([np.arange(segments[k][0], segments[k][1]) for k in order])
-    first = segments[order[0]][0]
-    initial = targets.initial.copy() if first == 0 else targets.angles[first - 1].copy()
-    return replace(targets, angles=targets.angles[rows].copy(), context=targets.context[rows].copy(), initial=initial)
 
 
 # ------------------------------------------------------------------------- evaluation

@@ -13,8 +13,9 @@ the run learns (``dance train --spawn`` / ``--connect URL``). Timelines and enti
     epoch/tracking_mae_deg, epoch/rp (mean, s.d.)
 
 ``step`` timeline: the steps 0 … T−1 of one epoch, the same axis for every detail epoch
-(each plays as its own T-step sequence at the control rate), each detail epoch E under
-its own ``detail/epoch_EEEEE``::
+(each plays as its own T-step sequence at the control rate; T is the epoch's own: a
+``sequential`` curriculum's epoch shows one movement, ``imitation.curriculum``), each
+detail epoch E under its own ``detail/epoch_EEEEE``::
 
     detail/epoch_EEEEE/lambda, p, prediction_error   one series per module
     detail/epoch_EEEEE/fb_ratio
@@ -22,6 +23,8 @@ its own ``detail/epoch_EEEEE``::
     detail/epoch_EEEEE/<plot>/boundaries/<k>         a line where movement k + 1 starts (prediction
                                                      error, feedback ratio: their range is the epoch's)
     detail/boundaries/<plot>/boundaries/<k>          the same for λ, p and the angles, shared by every epoch
+                                                     (under detail/epoch_EEEEE/<plot>/ instead where
+                                                     the run's curriculum changes what an epoch shows)
     detail/epoch_EEEEE/movement                      the movement's name per step (states)
     detail/epoch_EEEEE/robot/imitator                the simulated robot, coloured by the winner
     detail/epoch_EEEEE/robot/demonstrator            translucent, at the target angles, beside it
@@ -406,6 +409,8 @@ class _Detail:
     angle: the targets do not change) are logged once, under ``detail/boundaries``, which
     every epoch's plots include; only the prediction error and the feedback ratio get
     their own per epoch. This keeps a detail epoch's logging cheap (docs/training.md).
+    Where the curriculum changes the movements or their order between epochs
+    (``run.curriculum`` other than "fixed"), every epoch gets all its own lines.
     """
 
     PER_EPOCH = ("prediction_error", "fb_ratio")
@@ -413,6 +418,7 @@ class _Detail:
     def __init__(self, run):
         self.n, self.joints = run.spec.n_modules, run.targets.joints
         self.imitator, self.demonstrator = robot_drawings(None, run.config.robot.fixed)
+        self._same_targets = run.config.run.curriculum == "fixed"
         self._shared = False
 
     def _log_shared(self, rec: rr.RecordingStream, table: pa.Table) -> None:
@@ -426,7 +432,7 @@ class _Detail:
         self._shared = True
 
     def log(self, rec: rr.RecordingStream, epoch: int, table: pa.Table) -> None:
-        if not self._shared:
+        if self._same_targets and not self._shared:
             self._log_shared(rec, table)
         prefix = detail_entity(epoch)
         imitator = self.imitator.with_entity(f"{prefix}/robot/imitator")
@@ -439,7 +445,7 @@ class _Detail:
         style_step_series(rec, self.n, self.joints, prefix)
         step = table.column("step").to_numpy().astype(np.int64)
         log_epoch_steps(rec, table, self.n, self.joints, step, imitator, demonstrator, prefix, {"epoch": epoch},
-                        self.PER_EPOCH)
+                        self.PER_EPOCH if self._same_targets else None)
 
 
 def _detail_columns(n: int, joints: Sequence[str]) -> list[str]:

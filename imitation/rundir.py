@@ -8,6 +8,7 @@ A run directory (``dance train``) holds::
     epochs/epoch_NNNNN.parquet     per-step detail of the detail epochs (``detail_epochs``)
     recording.rrd                  the Rerun recording of the training
     timing.json                    ``Timing``: when it was made, the accumulated wall time
+    curriculum.json                ``CurriculumReport``: the sequential curriculum's forgetting
     summary.json                   ``Summary``: the headline numbers, written last
     eval.json, eval.rrd,           ``dance run``: ``EvalReport``, its recording and the
     eval/epoch_eval.parquet        per-step detail of the evaluated epoch
@@ -39,6 +40,9 @@ from dance.core.errors import InputError
 from dance.core.files import TEMP_PREFIX, OutputSet, atomic_write_json
 
 __all__ = [
+    "CurriculumBlock",
+    "CurriculumMovement",
+    "CurriculumReport",
     "EpochHypotheses",
     "EvalMovement",
     "EvalRecognition",
@@ -151,6 +155,12 @@ class Summary(EpochHypotheses):
     feedback_share: float | None = None
     nmi_no_context: float | None = None
     boundary_f1_no_context: float | None = None
+    #: the sequential curriculum (curriculum.json): the mean over the movements learnt before
+    #: the last of (tracking error at the end − right after the movement was learnt), each
+    #: movement alone, learning off, in the feedback / feedforward test mode; None for the
+    #: other curricula, a run of one movement or a run stopped before the end
+    forgetting_feedback_deg: float | None = None
+    forgetting_feedforward_deg: float | None = None
 
 
 @dataclass(frozen=True)
@@ -238,6 +248,50 @@ class EvalReport(EpochHypotheses):
 
 
 @dataclass(frozen=True)
+class CurriculumMovement:
+    """One movement of a sequential curriculum: when it was learnt and how well it is kept.
+
+    Errors are tracking errors in degrees (mean over steps and joints) of the movement
+    imitated alone from its start pose, learning off, per test mode.
+    """
+
+    label: str
+    steps: int
+    start: int  # its first step in the trained sequence
+    first_epoch: int  # the epochs that showed it
+    last_epoch: int
+    after_learnt: dict[str, float]  # right after its own block
+    end: dict[str, float]  # after the last block
+    forgetting: dict[str, float]  # end − after_learnt
+
+
+@dataclass(frozen=True)
+class CurriculumBlock:
+    """Every movement alone, right after one movement's block of epochs."""
+
+    movement: int  # index of the movement just learnt
+    epoch: int  # the block's last epoch
+    errors: list[dict[str, float]]  # per movement in order: mode → tracking error (deg)
+
+
+@dataclass(frozen=True)
+class CurriculumReport:
+    """``curriculum.json``: forgetting in the sequential curriculum (``imitation.curriculum``)."""
+
+    experiment: str
+    seed: int
+    epochs_per_movement: int
+    modes: list[str]
+    movements: list[CurriculumMovement]
+    blocks: list[CurriculumBlock]
+    mean_after_learnt: dict[str, float]
+    mean_end: dict[str, float]
+    #: over the movements learnt before the last (the last cannot be forgotten yet); None
+    #: with one movement
+    mean_forgetting: dict[str, float | None]
+
+
+@dataclass(frozen=True)
 class Timing:
     """``timing.json``: when the run was made and its accumulated wall time."""
 
@@ -321,6 +375,7 @@ class RunDir:
     METRICS = "metrics.csv"
     TIMING = "timing.json"
     SUMMARY = "summary.json"
+    CURRICULUM = "curriculum.json"
     RECORDING = "recording.rrd"
     EPOCHS = "epochs"
     EVAL_JSON = "eval.json"
@@ -361,6 +416,11 @@ class RunDir:
     def summary(self) -> Path:
         """summary.json."""
         return self.path / self.SUMMARY
+
+    @property
+    def curriculum(self) -> Path:
+        """curriculum.json."""
+        return self.path / self.CURRICULUM
 
     @property
     def recording(self) -> Path:
@@ -563,6 +623,32 @@ class RunDir:
         """
         data = _read_json_object(self.summary, "no summary yet (the run has not finished)")
         return _build(Summary, data, self.summary, "summary")
+
+    def write_curriculum(self, report: CurriculumReport) -> None:
+        """Write curriculum.json atomically.
+
+        Parameters
+        ----------
+        report
+            The sequential curriculum's errors and forgetting.
+        """
+        atomic_write_json(self.curriculum, _to_json_object(report))
+
+    def read_curriculum(self) -> CurriculumReport:
+        """Read curriculum.json.
+
+        Returns
+        -------
+        CurriculumReport
+            As written.
+
+        Raises
+        ------
+        InputError
+            When it is missing (not a finished sequential run), not JSON, or lacks a key.
+        """
+        data = _read_json_object(self.curriculum, "no curriculum.json (not a finished run of the sequential curriculum)")
+        return _build(CurriculumReport, data, self.curriculum, "curriculum report")
 
     def read_evaluation(self) -> EvalReport:
         """Read eval.json.

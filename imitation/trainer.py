@@ -59,7 +59,8 @@ from dance.core.rrd import Sink
 from sim.robot import Robot
 
 from .architecture import FWD, INV, RP, ArchitectureSpec, EpochLog, Imitator, epoch_sigma, run_epoch
-from .config import ExperimentConfig, architecture_spec, load_config, resolve, to_toml
+from .config import ExperimentConfig, architecture_spec, load_config, resolve, resolve_curriculum, to_toml
+from .curriculum import FORGETTING_MODES, Curriculum, curriculum_report, movement_errors, movement_segments
 from .metrics import detail_hypotheses, epoch_mode_numbers
 from .recording import LiveRecording, write_recording
 from .rundir import RunDir, Summary, Timing, detail_epochs, metric_columns
@@ -239,6 +240,15 @@ class Run:
     metrics: np.ndarray  # (epochs_done, len(metric_columns) - 1)
     baseline_mae_deg: float
     csv_lines: list[str] = field(default_factory=list)  # metrics.csv so far (header + a line per epoch)
+    #: (movements, movements, modes) of the sequential curriculum: ``movement_errors`` after
+    #: each movement's block (NaN until it is done); None for the other curricula
+    block_errors: np.ndarray | None = None
+
+    @property
+    def curriculum(self) -> Curriculum:
+        """What each training epoch imitates (``run.curriculum``)."""
+        r = self.config.run
+        return Curriculum(r.curriculum, self.targets, r.seed, r.curriculum_epochs)
 
     @property
     def files(self) -> RunDir:
@@ -252,6 +262,7 @@ def _robot_for(config: ExperimentConfig) -> Robot:
 
 _CHECKPOINT_KEYS = ("weights", "epochs_done", "metrics", "metric_columns", "baseline_mae_deg", "targets_angles",
                     "targets_initial", "targets_context", "targets_labels", "targets_joints", "targets_name")
+_BLOCK_ERRORS = "curriculum_errors"  # the sequential curriculum's only (``Run.block_errors``)
 
 
 def _checkpoint_bytes(run: Run) -> bytes:
@@ -263,6 +274,8 @@ def _checkpoint_bytes(run: Run) -> bytes:
         t.angles, t.initial, t.context, np.array(t.labels, dtype=np.str_), np.array(t.joints, dtype=np.str_),
         np.array(t.name, dtype=np.str_),
     )))
+    if run.block_errors is not None:
+        arrays[_BLOCK_ERRORS] = run.block_errors
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED) as zf:
         for name, value in arrays.items():
@@ -329,7 +342,19 @@ def load_run(run_dir: str | Path) -> Run:
         raise InputError(files.checkpoint, f"damaged checkpoint ({epochs_done} epochs done, metrics "
                                            f"{z['metrics'].shape}, config.toml has {config.run.epochs} epochs)")
     metrics[:epochs_done] = z["metrics"]
-    return Run(files.path, config, spec, targets, imitator, epochs_done, metrics, float(z["baseline_mae_deg"]))
+    run = Run(files.path, config, spec, targets, imitator, epochs_done, metrics, float(z["baseline_mae_deg"]))
+    if config.run.curriculum == "sequential":
+        n = run.curriculum.n_movements
+        if _BLOCK_ERRORS not in z or z[_BLOCK_ERRORS].shape != _block_errors(n).shape:
+            raise InputError(files.checkpoint, f"damaged checkpoint (no {_BLOCK_ERRORS} of {n} movements "
+                                               "for the sequential curriculum)")
+        run.block_errors = z[_BLOCK_ERRORS].astype(np.float64)
+    return run
+
+
+def _block_errors(n_movements: int) -> np.ndarray:
+    """The sequential curriculum's errors after each block, none done yet."""
+    return np.full((n_movements, n_movements, len(FORGETTING_MODES)), np.nan)
 
 
 # ----------------------------------------------------------------------------- training
@@ -395,6 +420,8 @@ def train(
     robot = _robot_for(config)
     targets = load_targets(config, robot)
     config = resolve(config, len(targets.labels))
+    n_movements = len(movement_segments(targets.context))
+    config = resolve_curriculum(config, n_movements)
     spec = architecture_spec(config, len(targets.labels))
     given_empty = out is not None and Path(out).is_dir()
     files = _new_run_dir(Path(out) if out is not None else None, config, Path(base_dir))
@@ -405,7 +432,8 @@ def train(
         imitator = Imitator(spec, robot, targets, spec.init_weights(config.run.seed))
         baseline = _feedback_only_mae(imitator)
         metrics = np.zeros((config.run.epochs, len(metric_columns(spec.n_modules)) - 1))
-        run = Run(files.path, config, spec, targets, imitator, 0, metrics, baseline)
+        run = Run(files.path, config, spec, targets, imitator, 0, metrics, baseline,
+                  block_errors=_block_errors(n_movements) if config.run.curriculum == "sequential" else None)
         timing = Timing(datetime.now(UTC).isoformat(timespec="seconds"), 0.0)
         _write_checkpoint(run, timing)
     except BaseException:
@@ -497,8 +525,8 @@ def _write_checkpoint(run: Run, timing: Timing) -> None:
     files.write_timing(timing)
 
 
-def _write_detail(run: Run, epoch: int, log: EpochLog) -> pa.Table:
-    table = detail_table(log, run.targets, run.spec)
+def _write_detail(run: Run, epoch: int, log: EpochLog, shown: Targets) -> pa.Table:
+    table = detail_table(log, shown, run.spec)
     buf = io.BytesIO()
     pq.write_table(table, buf, compression="zstd")
     atomic_write_bytes(run.files.detail(epoch), buf.getvalue())
@@ -509,8 +537,7 @@ def _continue(run: Run, timing: Timing, progress: bool, live: Sink | None = None
     """The epoch loop from ``run.epochs_done`` to the end, then recording and summary."""
     cfg = run.config.run
     detail = set(detail_epochs(cfg.epochs, cfg.detail_every))
-    imitator = run.imitator
-    xs, xr = imitator.targets_scaled, run.targets.angles
+    imitator, curriculum = run.imitator, run.curriculum
     tracking = metric_columns(run.spec.n_modules).index("tracking_mae_deg") - 1
     bar = tqdm(total=cfg.epochs, initial=run.epochs_done, desc=run.config.experiment, unit="epoch",
                disable=not progress, dynamic_ncols=True, mininterval=0.5)
@@ -519,12 +546,17 @@ def _continue(run: Run, timing: Timing, progress: bool, live: Sink | None = None
     stream = LiveRecording(run, live) if live is not None else None  # called per epoch and per detail epoch
     try:
         for epoch in stop.epochs(run.epochs_done, cfg.epochs):
-            log = imitator.epoch(learn=True)
-            row = epoch_metrics(log, xs, xr)
+            shown = curriculum.targets_of(epoch)  # None: the whole sequence, the imitator's own
+            log = imitator.epoch(learn=True, targets=shown)
+            shown = run.targets if shown is None else shown
+            scaled = imitator.targets_scaled if shown is run.targets else imitator.robot.scale(shown.angles)
+            row = epoch_metrics(log, scaled, shown.angles)
             run.metrics[epoch] = row
             run.epochs_done = epoch + 1
+            if curriculum.ends_block(epoch):  # every movement alone, learning off
+                run.block_errors[curriculum.movement_of(epoch)] = movement_errors(imitator, curriculum)
             if epoch in detail:
-                table = _write_detail(run, epoch, log)
+                table = _write_detail(run, epoch, log, shown)
                 if stream:
                     stream.detail(epoch, table)
             if stream:
@@ -545,6 +577,8 @@ def _continue(run: Run, timing: Timing, progress: bool, live: Sink | None = None
         _write_checkpoint(run, timing)
         if cfg.rrd:
             write_recording(run)
+        if run.block_errors is not None and run.epochs_done == cfg.epochs:
+            run.files.write_curriculum(curriculum_report(curriculum, run.block_errors, run.config.experiment))
         if run.epochs_done > 0:
             summary = summarise(run, timing)
             run.files.write_summary(summary)
@@ -624,7 +658,10 @@ def summarise(run: Run, timing: Timing) -> Summary:
     """The headline numbers of the last epoch and the run (summary.json).
 
     A stopped run's summary (``complete`` false) has the numbers of its last epoch done and
-    the hypotheses of its last detail epoch (``hypotheses_epoch``).
+    the hypotheses of its last detail epoch (``hypotheses_epoch``). The sequential
+    curriculum's epochs show one movement each, so its hypotheses come from an
+    action-generation epoch of the whole sequence (``hypotheses_epoch`` None), and its
+    forgetting from ``run.block_errors`` (``curriculum_report``).
 
     Parameters
     ----------
@@ -644,11 +681,16 @@ def summarise(run: Run, timing: Timing) -> Summary:
     last = {name: float(v[-1]) for name, v in col.items()}
     first10 = float(col["fb_ratio_mean"][:10].mean())
     last10 = float(col["fb_ratio_mean"][-10:].mean())
-    steps = run.epochs_done * run.targets.steps
+    curriculum = run.curriculum
+    steps = curriculum.steps_done(run.epochs_done)
     complete = run.epochs_done == run.config.run.epochs
     detail = [e for e in detail_epochs(run.config.run.epochs, run.config.run.detail_every) if e < run.epochs_done]
-    hypotheses = detail_hypotheses(pq.read_table(run.files.detail(detail[-1])), run.spec.n_modules,
-                                   run.config.hypotheses)
+    sequential = run.block_errors is not None
+    table = (detail_table(run.imitator.imitate("feedback"), run.targets, run.spec) if sequential
+             else pq.read_table(run.files.detail(detail[-1])))
+    hypotheses = detail_hypotheses(table, run.spec.n_modules, run.config.hypotheses)
+    forgetting = (curriculum_report(curriculum, run.block_errors, run.config.experiment).mean_forgetting
+                  if sequential and complete else {})
     usage = run.imitator.usage
     tolerance = run.config.hypotheses.boundary_tolerance
     modes = {mode: epoch_mode_numbers(run.imitator.imitate(mode), run.targets, tolerance)
@@ -678,11 +720,13 @@ def summarise(run: Run, timing: Timing) -> Summary:
         created=timing.created,
         complete=complete,
         epochs_planned=run.config.run.epochs,
-        hypotheses_epoch=detail[-1],
+        hypotheses_epoch=None if sequential else detail[-1],
         tracking_feedforward_deg=modes["feedforward"]["tracking_mae_deg"],
         feedback_share=modes["feedback"]["feedback_share"],
         nmi_no_context=modes["no_context"]["nmi_winner_context"],
         boundary_f1_no_context=modes["no_context"]["boundary_f1"],
+        forgetting_feedback_deg=forgetting.get("feedback"),
+        forgetting_feedforward_deg=forgetting.get("feedforward"),
     )
 
 
