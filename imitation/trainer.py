@@ -13,6 +13,9 @@ never overwritten) and fills it:
                      last (``DETAIL_DOC``).
 ``recording.rrd``    written at the end from metrics.csv and the detail files (so a resumed
                      run records everything), see ``imitation.recording``.
+``curriculum.json``  the sequential curriculum's errors of each movement alone and its forgetting
+                     (``imitation.curriculum``), written at the end; the errors after each
+                     movement's block are kept in checkpoint.npz until then.
 ``timing.json``      ``created`` and the accumulated ``wall_seconds`` (the only run-dependent file).
 ``summary.json``     written last: the run's headline numbers (``summarise``, ``rundir.Summary``).
 
@@ -22,7 +25,9 @@ with the command that resumes it. Resuming a finished run changes nothing.
 
 The names are ``imitation.rundir.RunDir``'s.
 
-Epochs are numbered from 0. Every epoch starts from the robot's initial pose with the
+Epochs are numbered from 0. ``run.curriculum`` says what each imitates (the whole
+sequence, the movements in an order drawn from the seed and the epoch, or one movement;
+``imitation.curriculum``). Every epoch starts from the pose its movements start at with the
 networks' memories cleared, and nothing but the weights carries over, so a run resumed
 from a checkpoint (``resume``) gives bit-for-bit the files of an uninterrupted run; only
 ``timing.json`` and the ``created``/``wall_seconds``/``control_steps_per_second`` fields of
