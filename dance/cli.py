@@ -237,6 +237,36 @@ def train(experiment: str | None, epochs: int | None, seed: int | None, out: Pat
                                    rrd=False if no_rrd else None, live=live).summary_lines())
 
 
+@main.command("recognize")
+@click.argument("run_dir", metavar="RUN_DIR", type=click.Path(path_type=Path))
+@click.argument("target", metavar="[TARGET]", required=False, type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--shuffle", "shuffle_seed", type=click.IntRange(min=0), default=None, metavar="SEED",
+              help="Watch the run's own movements in another order, drawn with SEED.")
+@click.option("--switch-prob", type=click.FloatRange(min=0.0, max=1.0, min_open=True), default=0.3, show_default=True,
+              help="α: probability per step that another module takes over.")
+@click.option("--sharpness", type=click.FloatRange(min=0.0, min_open=True), default=2.0, show_default=True,
+              help="κ: power of the error in the likelihood (e + ε)^-κ.")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None, metavar="DIR",
+              help="Where to write  [default: RUN_DIR]")
+@click.option("--no-rrd", is_flag=True, help="Do not write recognition.rrd.")
+def recognize_command(run_dir: Path, target: Path | None, shuffle_seed: int | None, switch_prob: float,
+                      sharpness: float, out: Path | None, no_rrd: bool) -> None:
+    """Recognition without the label: which module is responsible at every step of a demonstration.
+
+    The trained architecture watches TARGET (a joint-angle CSV of `dance angles` over the
+    run's joints; default: the run's own targets, reordered with --shuffle) with no context
+    given; every module's inverse model proposes the command for the demonstrator's next
+    posture, its forward model predicts where that leads, and an online filter turns the
+    errors into responsibilities. Writes recognition.csv, recognition.json (NMI, boundary
+    F1, switch latency) and recognition.rrd.
+    """
+    from imitation.recognition import RecognitionSettings
+    from imitation.recognize import recognize
+
+    settings = RecognitionSettings(switch_prob=switch_prob, sharpness=sharpness)
+    _echo_summary(recognize(run_dir, target, shuffle_seed, out, settings, rrd=not no_rrd).summary_lines())
+
+
 @main.command()
 @click.argument("run_dir", metavar="RUN_DIR", type=click.Path(path_type=Path))
 @click.option("--epoch", default="last", show_default=True, metavar="N|last|eval",

@@ -104,11 +104,12 @@ much the controller still has to add, not how far K has faded.
 
 Test modes (``TEST_MODES``, ``Imitator.imitate``): action generation with learning off,
 as trained (``feedback``), with K = 0 so the command is Σ_i λ_t^i u_t^i alone
-(``feedforward``: what the inverse models have learnt), or with the predictors given the
-constant control input (1/C, …, 1/C) (``no_context``: modules chosen by what the
-architecture itself sees). K and the context are arguments of the epoch
-(``Imitator.epoch(feedback_gain=..., context=...)`` passes them to ``run_epoch``), so
-training is untouched by them.
+(``feedforward``: what the inverse models have learnt), or without the label
+(``no_context``: the predictors get the constant control input (1/C, …, 1/C) and their
+priors p_t are replaced by the responsibilities the architecture recognises from the
+demonstration with its own inverse and forward models, ``imitation.recognition``). K, the
+context and the priors are arguments of the epoch (``Imitator.epoch(feedback_gain=...,
+context=..., prior=...)`` passes them to ``run_epoch``), so training is untouched by them.
 """
 
 from __future__ import annotations
@@ -127,6 +128,7 @@ from dance.core.compat_mujoco import data_address, mj_step_address, model_addres
 from sim.robot import Robot
 
 from .networks import NetShape, elman_backward, elman_forward, n_params
+from .recognition import DEFAULT_SETTINGS, RecognitionSettings, filter_responsibilities, module_evidence
 from .targets import Targets
 
 __all__ = [
@@ -196,7 +198,7 @@ N_FP = 14
 TEST_MODES: dict[str, tuple[bool, bool]] = {
     "feedback": (True, True),  # as trained: u = u_fb + Σ λ u^i
     "feedforward": (False, True),  # K = 0: the commands of the inverse models alone
-    "no_context": (True, False),  # the predictors get the constant control input
+    "no_context": (True, False),  # no label: the priors are the responsibilities recognised from the demonstration
 }
 
 #: smallest prior used in log(p): keeps λ defined when a predictor outputs exactly 0
@@ -713,8 +715,9 @@ def epoch_sigma(spec: ArchitectureSpec, epochs_learnt: float) -> float:
 
 
 @numba.njit(cache=True, inline="always")  # inlined: as fast as one long body
-def _predict(w, nets, ip, fp, t, targets, context, log, h_tmp, y_tmp):
-    """The priors p_t^i = RP_i(y_t) (or RP_i([y_t, x_t])) and commands u_t^i = M(2·INV_i([x_t, x'_t]) − 1)."""
+def _predict(w, nets, ip, fp, t, targets, context, prior, log, h_tmp, y_tmp):
+    """The priors p_t^i = RP_i(y_t) (or RP_i([y_t, x_t]), or ``prior[t]`` where given) and
+    commands u_t^i = M(2·INV_i([x_t, x'_t]) − 1)."""
     n, nj, nc = ip[IP_MODULES], ip[IP_JOINTS], context.shape[1]
     M = fp[FP_M]
     x_t = log.x[t]
@@ -724,7 +727,7 @@ def _predict(w, nets, ip, fp, t, targets, context, log, h_tmp, y_tmp):
         if ip[IP_RP_STATE]:
             log.inputs[k, t, nc : nc + nj] = x_t
         _activate(w, nets, k, t, log, h_tmp, y_tmp)
-        log.p[t, i] = y_tmp[0]
+        log.p[t, i] = prior[t, i] if prior.shape[0] > 0 else y_tmp[0]
     for i in range(n):
         k = 3 * i + INV
         log.inputs[k, t, :nj] = x_t
@@ -788,7 +791,7 @@ def _outcome(ip, gain, t, targets_rad, log):
 
 
 @numba.njit(cache=True)
-def run_epoch(w, g, nets, ip, fp, targets, targets_rad, context, plant, log, learn, feedforward):
+def run_epoch(w, g, nets, ip, fp, targets, targets_rad, context, prior, plant, log, learn, feedforward):
     """One epoch from the robot's current (reset) state; fills ``log``; learns if ``learn``.
 
     The steps are those of the module docstring, in its order. The networks' memories
@@ -807,6 +810,9 @@ def run_epoch(w, g, nets, ip, fp, targets, targets_rad, context, plant, log, lea
         target for t + 1).
     context
         (T, C) the predictors' input y_t.
+    prior
+        (T, n) priors p_t in place of the predictors' outputs (recognition without the
+        label, ``imitate("no_context")``), or (0, n): the predictors' own.
     plant
         ``Plant.of(robot)``; the robot is stepped from its current state.
     log
@@ -842,7 +848,7 @@ def run_epoch(w, g, nets, ip, fp, targets, targets_rad, context, plant, log, lea
         log.x[0, j] = (log.theta[0, j] - plant.lower[j]) / plant.span[j]
         log.u_fb[0, j] = 0.0  # u_fb,0 = 0
     for t in range(targets.shape[0]):
-        _predict(w, nets, ip, fp, t, targets, context, log, h_tmp, y_tmp)
+        _predict(w, nets, ip, fp, t, targets, context, prior, log, h_tmp, y_tmp)
         _command(w, ip, fp, t, sigma, feedforward, log, log_prior, ones, lik)
         _forward_models(w, nets, ip, fp, t, log, h_tmp, y_tmp)
         # the plant: one control step (0.05 s, 13 substeps) with u_t; measure θ_{t+1}, x_{t+1}
@@ -934,7 +940,7 @@ class Imitator:
         return np.full((self.targets.steps, len(self.targets.labels)), 1.0 / len(self.targets.labels))
 
     def epoch(self, learn: bool = True, feedforward: bool = True, feedback_gain: float | None = None,
-              context: np.ndarray | None = None) -> EpochLog:
+              context: np.ndarray | None = None, prior: np.ndarray | None = None) -> EpochLog:
         """Run one epoch from ``targets.initial``.
 
         ``feedback_gain`` and ``context`` hold for this epoch only (they are arguments of
@@ -952,6 +958,9 @@ class Imitator:
         context
             (T, C) the predictors' input y_t in place of the targets' context signal,
             e.g. ``constant_context()``.
+        prior
+            (T, n) priors p_t in place of the predictors' outputs, e.g. the recognised
+            responsibilities of ``recognised_priors()``.
 
         Returns
         -------
@@ -965,10 +974,40 @@ class Imitator:
         signal = self._context if context is None else np.ascontiguousarray(context, dtype=np.float64)
         if signal.shape != self._context.shape:
             raise ValueError(f"expected a context of shape {self._context.shape}, got {signal.shape}")
+        given = np.zeros((0, self.spec.n_modules)) if prior is None else np.ascontiguousarray(prior, dtype=np.float64)
+        if prior is not None and given.shape != (self.targets.steps, self.spec.n_modules):
+            raise ValueError(f"expected priors of shape {(self.targets.steps, self.spec.n_modules)}, got {given.shape}")
         self.robot.reset(self.targets.initial)
         run_epoch(self.weights, self._grad, self._nets, self._ip, fp, self._targets_scaled,
-                  self._targets_rad, signal, self._plant, self.log, bool(learn), bool(feedforward))
+                  self._targets_rad, signal, given, self._plant, self.log, bool(learn), bool(feedforward))
         return self.log
+
+    def recognised_priors(self, settings: RecognitionSettings = DEFAULT_SETTINGS) -> np.ndarray:
+        """The responsibilities recognised from the targets alone (``imitation.recognition``).
+
+        Parameters
+        ----------
+        settings
+            α and κ of the recognition filter.
+
+        Returns
+        -------
+        np.ndarray
+            (T, n) λ_t of the demonstration, from the modules' own inverse and forward models.
+        """
+        return filter_responsibilities(*self.demonstration_evidence(), settings)
+
+    def demonstration_evidence(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every module's forward and inverse errors along the targets (``recognition.module_evidence``).
+
+        Returns
+        -------
+        tuple of np.ndarray
+            (T, n) e_f and (T, n) e_u; the demonstration is ``targets.initial``, then the targets.
+        """
+        demo = np.vstack([self.robot.scale(self.targets.initial)[None, :], self._targets_scaled])
+        return module_evidence(self.weights, self._nets, self.spec.output_gain, demo, self._plant.span,
+                               self.robot.control_dt)
 
     def imitate(self, mode: str) -> EpochLog:
         """One action-generation epoch (learning off) in one of ``TEST_MODES``.
@@ -977,7 +1016,8 @@ class Imitator:
         ----------
         mode
             ``feedback`` (as trained), ``feedforward`` (K = 0: the inverse models alone) or
-            ``no_context`` (the predictors get ``constant_context()``).
+            ``no_context`` (no label: the priors recognised from the targets,
+            ``recognised_priors()``).
 
         Returns
         -------
@@ -993,4 +1033,5 @@ class Imitator:
             raise ValueError(f"unknown mode {mode!r}; modes are {', '.join(TEST_MODES)}")
         feedback, given_context = TEST_MODES[mode]
         return self.epoch(learn=False, feedback_gain=None if feedback else 0.0,
-                          context=None if given_context else self.constant_context())
+                          context=None if given_context else self.constant_context(),
+                          prior=None if given_context else self.recognised_priors())

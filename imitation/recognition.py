@@ -1,0 +1,184 @@
+"""Recognition from observation: which module is responsible for what the demonstrator does.
+
+The architecture watches a demonstration — the target angles, in any order, with no
+context label — and says at every step which of its modules it is seeing, from its own
+models, the way HAMMER does (Demiris & Khadhouri 2006): every module's inverse model
+proposes the command that would take the demonstrator's posture d_t to its next posture
+d_{t+1}, the paired forward model predicts where that command leads, and a module is
+confident where both fit:
+
+    y^i_t = INV_i([d_t, d_{t+1}]),   u^i_t = M(2y^i_t − 1)
+    x̂^i_{t+1} = FWD_i([d_t, y^i_t])                        (the paired coupling's input)
+    e_f^i = |d_{t+1} − x̂^i_{t+1}|²,   e_u^i = |u^i_t − v_t|²,  v_t = (θ_{t+1} − θ_t)/Δt
+
+(d are postures scaled to [0, 1] like the states x, θ the same in radians, v the
+demonstrator's velocity). Each network runs along the demonstration with its Elman
+memory, as it runs in an epoch. The evidence of step t is the geometric mean
+e^i_t = √(e_f^i e_u^i) (forward and inverse errors are on different scales; the geometric
+mean makes the comparison between modules independent of both), and the responsibilities
+are filtered online, as a hidden-Markov model over which module is in charge:
+
+    λ^i_t ∝ π^i_t (e^i_t + ε)^(−κ),   π^i_t = (1 − α) λ^i_{t−1} + α/n,   π_0 = 1/n
+
+with switching probability α (``switch_prob``) and sharpness κ (``sharpness``): a power
+law of the error rather than a Gaussian, so no σ has to match the errors' scale, which
+differs between dances and joints by orders of magnitude. The step t uses only
+d_0 … d_{t+1}: d_{t+1} is the demonstrator's posture at t + 1, the very target x'_t the
+imitator is given at step t, so recognition is causal, as the imitator needs it online.
+
+The defaults of α and κ were chosen by a sweep over the shipped runs of Ks, the
+cheerleader and YMCA, seeds 0–4, trained and reordered sequences (docs/results.md,
+"Recognition without the label"); they are not fitted to one dance.
+
+The architecture uses it when it acts without the label (``Imitator.recognised_priors``,
+``Imitator.imitate("no_context")``): the recognised λ replaces the predictors' priors p in
+(5.3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from .networks import elman_forward
+
+__all__ = ["DEFAULT_SETTINGS", "RecognitionSettings", "filter_responsibilities", "module_evidence"]
+
+#: added to the errors before the power law, so a perfect prediction stays finite
+_EPS = 1e-12
+
+
+@dataclass(frozen=True)
+class RecognitionSettings:
+    """The two numbers of the online filter (module docstring).
+
+    Parameters
+    ----------
+    switch_prob
+        α: the probability per step that another module takes over (0 < α ≤ 1; 1: every
+        step is judged on its own evidence).
+    sharpness
+        κ: the power of the error in the likelihood (e + ε)^(−κ), > 0.
+    """
+
+    switch_prob: float = 0.3
+    sharpness: float = 2.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.switch_prob <= 1.0:
+            raise ValueError(f"switch_prob must be in (0, 1], got {self.switch_prob}")
+        if not self.sharpness > 0.0:
+            raise ValueError(f"sharpness must be > 0, got {self.sharpness}")
+
+
+#: the shipped α and κ (module docstring)
+DEFAULT_SETTINGS = RecognitionSettings()
+
+
+@numba.njit(cache=True)
+def _evidence(w, nets, memory, output_gain, demo, span, dt, fwd_sq, inv_sq):
+    """The HAMMER errors e_f and e_u of every module at every step (module docstring)."""
+    steps, nj = demo.shape[0] - 1, demo.shape[1]
+    n = nets.shape[0] // 3
+    size = max(nets[:, 1].max(), nets[:, 2].max(), nets[:, 3].max())
+    x = np.empty(size)
+    y = np.empty(size)
+    for i in range(n):
+        kf, ki = 3 * i, 3 * i + 1  # module i's forward and inverse model in the net table
+        hf = np.zeros(nets[kf, 2])
+        hi = np.zeros(nets[ki, 2])
+        hf_new = np.empty(nets[kf, 2])
+        hi_new = np.empty(nets[ki, 2])
+        for t in range(steps):
+            for j in range(nj):
+                x[j] = demo[t, j]
+                x[nj + j] = demo[t + 1, j]
+            elman_forward(w, nets[ki, 0], nets[ki, 1], nets[ki, 2], nets[ki, 3], x, hi, hi_new, y)
+            s_u = 0.0
+            for j in range(nj):
+                v = (demo[t + 1, j] - demo[t, j]) * span[j] / dt
+                e = output_gain * (2.0 * y[j] - 1.0) - v
+                s_u += e * e
+                x[nj + j] = y[j]  # the forward model's command input: the paired inverse output
+            elman_forward(w, nets[kf, 0], nets[kf, 1], nets[kf, 2], nets[kf, 3], x, hf, hf_new, y)
+            s_f = 0.0
+            for j in range(nj):
+                e = demo[t + 1, j] - y[j]
+                s_f += e * e
+            fwd_sq[t, i] = s_f
+            inv_sq[t, i] = s_u
+            for h in range(hi.shape[0]):
+                hi[h] = hi_new[h] if memory[1] else 0.0
+            for h in range(hf.shape[0]):
+                hf[h] = hf_new[h] if memory[0] else 0.0
+
+
+def module_evidence(weights: np.ndarray, nets: np.ndarray, output_gain: float, demo: np.ndarray,
+                    span: np.ndarray, dt: float, memory: tuple[bool, bool] = (True, True)) -> tuple[np.ndarray, np.ndarray]:
+    """Every module's forward and inverse errors along a demonstration.
+
+    Parameters
+    ----------
+    weights
+        The architecture's weight vector.
+    nets
+        ``ArchitectureSpec.net_table()``: row 3i is module i's forward model, 3i + 1 its
+        inverse model.
+    output_gain
+        M (rad/s).
+    demo
+        (T + 1, J) the demonstrator's postures d_0 … d_T scaled to [0, 1].
+    span
+        (J,) each joint's range (rad): θ = lower + span · d.
+    dt
+        The control step (s).
+    memory
+        Whether the forward and the inverse models keep their Elman memory.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        (T, n) e_f and (T, n) e_u of the module docstring.
+    """
+    steps, n = demo.shape[0] - 1, nets.shape[0] // 3
+    fwd_sq, inv_sq = np.zeros((steps, n)), np.zeros((steps, n))
+    _evidence(np.ascontiguousarray(weights, dtype=np.float64), nets, np.array(memory, dtype=np.bool_),
+              float(output_gain), np.ascontiguousarray(demo, dtype=np.float64),
+              np.ascontiguousarray(span, dtype=np.float64), float(dt), fwd_sq, inv_sq)
+    return fwd_sq, inv_sq
+
+
+def filter_responsibilities(fwd_sq: np.ndarray, inv_sq: np.ndarray,
+                            settings: RecognitionSettings = DEFAULT_SETTINGS) -> np.ndarray:
+    """The online responsibilities λ_t from the errors (module docstring's filter).
+
+    Parameters
+    ----------
+    fwd_sq, inv_sq
+        (T, n) the forward and inverse errors of ``module_evidence``.
+    settings
+        α and κ.
+
+    Returns
+    -------
+    numpy.ndarray
+        (T, n) λ_t, each row summing to 1.
+
+    Examples
+    --------
+    >>> e = np.array([[1e-4, 1e-2], [1e-4, 1e-2], [1e-2, 1e-4]])
+    >>> filter_responsibilities(e, e).argmax(axis=1).tolist()
+    [0, 0, 1]
+    """
+    evidence = -settings.sharpness * np.log(np.sqrt(fwd_sq * inv_sq) + _EPS)
+    steps, n = evidence.shape
+    lam = np.empty((steps, n))
+    prev = np.full(n, 1.0 / n)
+    alpha = settings.switch_prob
+    for t in range(steps):
+        a = np.log((1.0 - alpha) * prev + alpha / n) + evidence[t]
+        a = np.exp(a - a.max())
+        prev = lam[t] = a / a.sum()
+    return lam

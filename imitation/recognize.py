@@ -1,0 +1,275 @@
+"""`dance recognize`: the trained architecture watches a demonstration and names its movements.
+
+No context label is given: the responsibilities come from the modules' own inverse and
+forward models (``imitation.recognition``, HAMMER's way), step by step and causally. The
+demonstration is the run's own targets, the same movements in another order
+(``shuffle_seed``, as ``dance run --shuffle-movements`` reorders them), or any joint-angle
+CSV of ``dance angles`` over the run's joints (its contexts are used only to score).
+
+Outputs, written together and atomically (``RUN_DIR`` or ``out``), the JSON last:
+
+``recognition.csv``   step, true movement, winner, the movement the winner stands for
+                      (the training assignment: the movement it won most of, from
+                      summary.json), λ per module
+``recognition.rrd``   the demonstrator coloured by the recognised module, true and
+                      recognised movement as state timelines, λ and the evidence per module
+``recognition.json``  ``nmi_winner_context``, ``boundary_f1``, ``switch_latency_steps``
+                      (median over the movement changes of the steps until the winner
+                      changes; a change the winner never follows counts the whole
+                      movement), ``latencies``, ``share_correct`` (steps whose winner
+                      stands for the true movement), the settings and the epoch of the
+                      weights (``trained_epochs``)
+"""
+
+from __future__ import annotations
+
+import contextlib
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from dance.core.errors import InputError
+from dance.core.files import OutputSet
+from dance.core.rrd import close_rrd, log_states, open_rrd
+
+from .architecture import Imitator
+from .evaluate import movement_order, movement_segments, reorder_targets
+from .metrics import boundary_f1, change_points, nmi
+from .recognition import DEFAULT_SETTINGS, RecognitionSettings, filter_responsibilities
+from .recording import module_color, movement_palette, robot_drawings
+from .rundir import RunDir
+from .targets import Targets, read_angles_csv
+from .trainer import load_run
+
+__all__ = ["APPLICATION_ID", "Recognition", "recognize", "switch_latencies"]
+
+#: The application id of recognition.rrd (each kind of recording has its own layout).
+APPLICATION_ID = "dance_recognize"
+CSV, JSON, RRD = RunDir.RECOGNITION
+
+
+@dataclass
+class Recognition:
+    """What `dance recognize` found: recognition.json's contents and where it wrote."""
+
+    dir: Path
+    report: dict
+
+    def summary_lines(self) -> list[str]:
+        """What the command prints."""
+        r = self.report
+        return [
+            f"{r['experiment']}: recognition without the label after {r['trained_epochs']} trained epochs "
+            f"({r['steps']} steps, movements {' -> '.join(r['movement_order'])})",
+            f"  NMI {_number(r['nmi_winner_context'])}; boundary F1 {_number(r['boundary_f1'])} "
+            f"(±{r['boundary_tolerance']} steps); median switch latency {_number(r['switch_latency_steps'])} steps; "
+            f"steps recognised {_number(r['share_correct'])}",
+            f"  wrote {self.dir}/ ({CSV}, {JSON}" + (f", {RRD})" if r["files"]["recording"] else ")"),
+        ]
+
+
+def _number(v) -> str:
+    return "n/a" if v is None or not np.isfinite(v) else f"{v:.2f}"
+
+
+def switch_latencies(winner: np.ndarray, context: np.ndarray) -> list[int]:
+    """Per movement change: the steps until the winner first changes (within the movement).
+
+    Parameters
+    ----------
+    winner, context
+        The recognised module and the true movement per step.
+
+    Returns
+    -------
+    list[int]
+        One latency per change of ``context``; a change the winner does not follow before
+        the next one counts the whole movement's length.
+
+    Examples
+    --------
+    >>> switch_latencies(np.array([0, 0, 0, 1, 1, 1]), np.array([0, 0, 1, 1, 1, 1]))
+    [1]
+    """
+    changes, switches = change_points(context), change_points(winner)
+    ends = list(changes[1:]) + [len(context)]
+    out = []
+    for start, end in zip(changes, ends):
+        inside = switches[(switches >= start) & (switches < end)]
+        out.append(int(inside[0] - start) if inside.size else int(end - start))
+    return out
+
+
+def _demonstration(run, target: str | Path | None, shuffle_seed: int | None) -> Targets:
+    if target is not None and shuffle_seed is not None:
+        raise InputError("--shuffle", "reorders the run's own movements; leave it out with a TARGET file")
+    if target is not None:
+        return read_angles_csv(target, run.targets.joints)
+    if shuffle_seed is None:
+        return run.targets
+    segments = movement_segments(run.targets.context)
+    if len(segments) < 2:
+        raise InputError("--shuffle", f"the run's targets hold one movement ({run.targets.labels[0]}); nothing to reorder")
+    return reorder_targets(run.targets, movement_order(len(segments), shuffle_seed))
+
+
+def _assignment(files: RunDir) -> dict[str, int]:
+    """The movement → module assignment of training (summary.json), or none."""
+    with contextlib.suppress(InputError):
+        if files.summary.exists():
+            return dict(files.read_summary().context_assignment or {})
+    return {}
+
+
+def _report(run, demo: Targets, lam: np.ndarray, assignment: dict[str, int], settings: RecognitionSettings,
+            recording: bool) -> dict:
+    winner = lam.argmax(axis=1)
+    tolerance = run.config.hypotheses.boundary_tolerance
+    latencies = switch_latencies(winner, demo.context)
+    stands_for = {m: label for label, m in assignment.items()}
+    true_labels = np.array(demo.labels, dtype=object)[demo.context]
+    named = np.array([stands_for.get(int(w), "") for w in winner], dtype=object)
+    return {
+        "experiment": run.config.experiment,
+        "seed": run.config.run.seed,
+        "trained_epochs": run.epochs_done,
+        "steps": demo.steps,
+        "movement_order": [demo.labels[c] for _, _, c in movement_segments(demo.context)],
+        "nmi_winner_context": nmi(winner, demo.context),
+        "boundary_f1": boundary_f1(winner, demo.context, tolerance),
+        "boundary_tolerance": tolerance,
+        "switch_latency_steps": float(np.median(latencies)) if latencies else None,
+        "latencies": latencies,
+        "share_correct": float(np.mean(named == true_labels)) if assignment else None,
+        "training_assignment": assignment,
+        "transitions": int(change_points(winner).size),
+        "settings": asdict(settings),
+        "files": {"table": CSV, "recording": RRD if recording else None},
+    }
+
+
+def _csv_bytes(demo: Targets, lam: np.ndarray, assignment: dict[str, int]) -> bytes:
+    stands_for = {m: label for label, m in assignment.items()}
+    n = lam.shape[1]
+    lines = ["step,movement,winner,winner_movement," + ",".join(f"lambda_{i}" for i in range(n))]
+    for t, (c, row) in enumerate(zip(demo.context, lam)):
+        w = int(row.argmax())
+        lines.append(f"{t},{demo.labels[c]},{w},{stands_for.get(w, '')}," + ",".join(f"{v:.6g}" for v in row))
+    return ("\n".join(lines) + "\n").encode()
+
+
+def _blueprint(n: int) -> rrb.Blueprint:
+    def plot(name: str, entity: str, **kw) -> rrb.TimeSeriesView:
+        return rrb.TimeSeriesView(name=name, origin=f"/step/{entity}", **kw)
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.Spatial3DView(name="demonstrator, coloured by the recognised module", origin="/robot",
+                                  eye_controls=rrb.EyeControls3D(position=(4.0, 0.55, 1.6), look_target=(0.0, 0.55, 1.0),
+                                                                 eye_up=(0, 0, 1))),
+                rrb.TextDocumentView(name="recognition", origin="/recognition/about"),
+                row_shares=[3, 1],
+            ),
+            rrb.Vertical(
+                rrb.StateTimelineView(name="true movement / recognised (module's movement)", origin="/step/movement"),
+                plot("λ per module (colour of the module)", "lambda", axis_y=rrb.ScalarAxis(range=(-0.02, 1.02))),
+                plot("evidence per module: log10 √(e_f · e_u), lower is better", "evidence"),
+                row_shares=[2, 3, 3],
+            ),
+            column_shares=[2, 3],
+        ),
+        rrb.TimePanel(timeline="step", fps=20.0, play_state="playing", loop_mode="all"),
+        collapse_panels=True,
+    )
+
+
+def _about(report: dict) -> str:
+    r = report
+    return "\n\n".join([
+        f"## {r['experiment']}: recognition without the label",
+        f"Weights of epoch **{r['trained_epochs']}**. Movements: **{' → '.join(r['movement_order'])}**.",
+        f"NMI **{_number(r['nmi_winner_context'])}**, boundary F1 {_number(r['boundary_f1'])}, "
+        f"median switch latency {_number(r['switch_latency_steps'])} steps.",
+        "The robot is the demonstrator, coloured by the module the architecture recognises from its own "
+        "inverse and forward models (no context given).",
+    ])
+
+
+def _write_recording(path: Path, run, demo: Targets, lam: np.ndarray, evidence: np.ndarray,
+                     assignment: dict[str, int], report: dict) -> None:
+    n = lam.shape[1]
+    rec = open_rrd(path, _blueprint(n), application_id=APPLICATION_ID,
+                   recording_id=f"{run.config.experiment}-{run.config.run.seed}-recognize")
+    _, demonstrator = robot_drawings(None, run.config.robot.fixed)
+    demonstrator.log_geometry(rec, static_colors=False)
+    rec.log("recognition/about", rr.TextDocument(_about(report), media_type=rr.MediaType.MARKDOWN), static=True)
+    step = np.arange(demo.steps, dtype=np.int64)
+    colors = [module_color(i) for i in range(n)]
+    for entity, values in (("lambda", lam), ("evidence", np.log10(evidence + 1e-12))):
+        rec.log(f"step/{entity}", rr.SeriesLines(colors=colors, names=[f"module {i}" for i in range(n)]), static=True)
+        rec.send_columns(f"step/{entity}", indexes=[rr.TimeColumn("step", sequence=step)],
+                         columns=rr.Scalars.columns(scalars=values))
+    true = np.array(demo.labels, dtype=object)[demo.context]
+    stands_for = {m: label for label, m in assignment.items()}
+    winner = lam.argmax(axis=1)
+    named = np.array([f"module {w}" + (f" ({stands_for[w]})" if w in stands_for else "") for w in winner], dtype=object)
+    palette = movement_palette(list(dict.fromkeys(true)))
+    for entity, labels in (("step/movement/true", true), ("step/movement/recognised", named)):
+        change = np.r_[True, labels[1:] != labels[:-1]]
+        log_states(rec, entity, "step", step[change], labels[change], palette if entity.endswith("true") else None)
+    demonstrator.log_poses(rec, "step", step, demo.angles, demo.joints)
+    rgba = np.array([(*module_color(i), 255) for i in range(n)], dtype=np.uint8)
+    demonstrator.log_colors(rec, "step", step, rgba[winner])
+    close_rrd(rec)
+
+
+def recognize(run_dir: str | Path, target: str | Path | None = None, shuffle_seed: int | None = None,
+              out: str | Path | None = None, settings: RecognitionSettings = DEFAULT_SETTINGS,
+              rrd: bool = True) -> Recognition:
+    """`dance recognize`: which module the architecture sees at every step of a demonstration.
+
+    Parameters
+    ----------
+    run_dir
+        A run directory of ``dance train``.
+    target
+        A joint-angle CSV of ``dance angles`` over the run's joints; None: the run's targets.
+    shuffle_seed
+        Reorder the run's movements with this seed (``evaluate.movement_order``).
+    out
+        The folder to write to; None: the run directory.
+    settings
+        α and κ of the recognition filter.
+    rrd
+        Write recognition.rrd.
+
+    Returns
+    -------
+    Recognition
+        Where it wrote and recognition.json's contents.
+
+    Raises
+    ------
+    InputError
+        For a folder that is not a trained run, a bad TARGET file, or options that do not go together.
+    """
+    run = load_run(run_dir)
+    if run.epochs_done == 0:
+        raise InputError(run.files.checkpoint, "no epoch trained yet; nothing to recognise with")
+    demo = _demonstration(run, target, shuffle_seed)
+    imitator = Imitator(run.spec, run.imitator.robot, demo, run.imitator.weights.copy())
+    fwd_sq, inv_sq = imitator.demonstration_evidence()
+    lam = filter_responsibilities(fwd_sq, inv_sq, settings)
+    assignment = _assignment(run.files)
+    report = _report(run, demo, lam, assignment, settings, rrd)
+    folder = Path(out) if out is not None else run.files.path
+    with OutputSet(folder) as files:
+        files.write_bytes(CSV, _csv_bytes(demo, lam, assignment))
+        if rrd:
+            _write_recording(files.path(RRD), run, demo, lam, np.sqrt(fwd_sq * inv_sq), assignment, report)
+        files.write_json(JSON, report)
+    return Recognition(folder, report)
