@@ -243,7 +243,7 @@ def one_module_item(experiment: str, sets: Sequence[str] = ()) -> str:
         each network's hidden layer n times the configured one.
     """
     config = load_config(experiment, sets)
-    config = resolve(config, len(load_targets(config).labels))
+    config = resolve(config, load_targets(config))
     a = config.architecture
     nets = []
     for key in ("forward_net", "inverse_net", "rp_net"):
@@ -288,8 +288,8 @@ def controller_baselines(experiment: str, sets: Sequence[str] = ()) -> list[dict
     """
     config = load_config(experiment, sets)
     targets = load_targets(config)
-    config = resolve(config, len(targets.labels))
-    spec = architecture_spec(config, len(targets.labels))
+    config = resolve(config, targets)
+    spec = architecture_spec(config, targets)
     imitator = Imitator(spec, Robot(config.robot.active, config.robot.fixed), targets, spec.init_weights(0))
     tracking = {gain: _tracking(targets, imitator.epoch(learn=False, feedforward=False, feedback_gain=gain).theta[1:])
                 for gain in FEEDBACK_GAINS}
@@ -311,7 +311,7 @@ def controller_baselines(experiment: str, sets: Sequence[str] = ()) -> list[dict
 
 def _expected_config(experiment: str, run: RunSpec, epochs: int | None) -> ExperimentConfig:
     config = load_config(experiment, run.settings, epochs=epochs, seed=run.seed)
-    return resolve(config, len(load_targets(config).labels))
+    return resolve(config, load_targets(config))
 
 
 def _run_all(experiment: str, todo: list[tuple[RunSpec, Path]], out: Path, epochs: int | None, jobs: int,

@@ -19,21 +19,28 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from importlib import resources
 from pathlib import Path
-from typing import Any, NoReturn, get_args, get_origin
+from typing import TYPE_CHECKING, Any, NoReturn, get_args, get_origin
+
+import numpy as np
 
 from dance.core.errors import InputError
 from dance.core.tomlfile import find_line, parse_toml, read_text_file
 from dance.core.typed_toml import FieldError, Meta, Wording, describe, load, meta, toml_fields
 from sim.joints import JOINT_NAMES, joint
+from sim.robot import RobotConfig
 
 from .architecture import COUPLINGS, LEARNING_MODES, RP_INPUTS, VARIANTS, ArchitectureSpec
 from .metrics import HypothesisThresholds
 from .networks import parse_shape
+
+if TYPE_CHECKING:  # the type only: targets are loaded by imitation.targets
+    from .targets import Targets
 
 __all__ = [
     "CONTEXT_SIGNALS",
@@ -102,6 +109,52 @@ def _net_shape(text: str) -> None:
         raise FieldError(f"= {text!r}: at most {MAX_HIDDEN} hidden nodes")
 
 
+def _output_gain(value: Any) -> float | str:
+    """M: a number of rad/s > 0, or "auto" (derived from the targets by ``resolve``)."""
+    if value == "auto":
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        raise FieldError(f'must be a number of rad/s > 0 or "auto", got {value!r}')
+    return float(value)
+
+
+#: the least M of "auto": the thesis' M = 2 rad/s
+MIN_OUTPUT_GAIN = 2.0
+#: M of "auto" holds this share of the target's step speeds (the rest is left to the feedback)
+OUTPUT_GAIN_QUANTILE = 0.99
+#: ... with this margin above it, so the sigmoid need not saturate there
+OUTPUT_GAIN_MARGIN = 1.1
+
+
+def derived_output_gain(targets: Targets, control_dt: float) -> float:
+    """M of ``output_gain = "auto"``: the inverse models' range must hold the target's speeds.
+
+    M = max(2, 1.1 · q99) rad/s, rounded up to 0.05, where q99 is the 99th percentile of the
+    step speeds |θ'_t,j − θ'_t−1,j| / Δt over all steps and joints (θ'_−1 = the initial
+    pose): the thesis' M = 2 where that holds the speeds (Ks 1.0, cheerleader 1.45 rad/s),
+    more where a dance is faster (YMCA's letter changes: q99 = 5.1 rad/s, M = 5.65). A
+    percentile, not the maximum, so that one fast step (a capture's spike, a tennis strike)
+    does not spread the sigmoid's resolution over a range the rest never uses
+    (docs/results.md, "Who carries the skill").
+
+    Parameters
+    ----------
+    targets
+        The targets to imitate.
+    control_dt
+        The control step Δt (s).
+
+    Returns
+    -------
+    float
+        M in rad/s.
+    """
+    path = np.vstack([targets.initial[None, :], targets.angles])
+    speeds = np.abs(np.diff(path, axis=0)) / control_dt
+    q = float(np.quantile(speeds, OUTPUT_GAIN_QUANTILE)) if speeds.size else 0.0
+    return max(MIN_OUTPUT_GAIN, round(math.ceil(OUTPUT_GAIN_MARGIN * q / 0.05 - 1e-9) * 0.05, 2))
+
+
 _NET = meta(check=_net_shape)
 _RATE = meta(ge=0)
 
@@ -145,7 +198,8 @@ class ArchitectureSection:
     variant: str = field(default="anneal", metadata=meta(choices=VARIANTS))
     learning: str = field(default="online", metadata=meta(choices=LEARNING_MODES))
     feedback_gain: float = field(default=2.0, metadata=meta(ge=0))  # K (1/s): u_fb = K(θ' − θ)
-    output_gain: float = field(default=2.0, metadata=meta(gt=0, symbol="M"))  # M (rad/s): inverse outputs span [−M, M]
+    # M (rad/s): inverse outputs span [−M, M]; "auto": from the targets' fastest speed (derived_output_gain)
+    output_gain: float | str = field(default="auto", metadata=meta(parse=_output_gain, symbol="M"))
     # K_end (1/s): K applied to the robot fades from feedback_gain to this (None: no fade); the
     # inverse models' error keeps feedback_gain (imitation/architecture.py, "Feedback fade")
     feedback_gain_end: float | None = field(default=None, metadata=meta(ge=0))
@@ -339,6 +393,8 @@ def _parse_text(text: str, tp, key: str, label: str, field_meta: Meta | None = N
         if len(text) >= 2 and text[0] == text[-1] and text[0] in "'\"":
             text = text[1:-1]
         return text
+    if field_meta is not None and field_meta.parse is not None and text.isidentifier():
+        return text  # a bare word for a key with a grammar of its own (output_gain = auto)
     what = describe(tp, field_meta)
     if origin is tuple:
         if text.startswith("["):
@@ -410,19 +466,20 @@ def _size_message(text: str, key: str, joints: int, contexts: int, with_state: b
             f"e.g. {2 * joints}-{joints}-{joints})")
 
 
-def resolve(config: ExperimentConfig, n_contexts: int) -> ExperimentConfig:
+def resolve(config: ExperimentConfig, targets: Targets) -> ExperimentConfig:
     """Fill the derived defaults and check the network sizes against joints and contexts.
 
     Forward and inverse models take 2J inputs ([x, x'] and [x, u]) and have J outputs;
     the responsibility predictor takes C inputs (one-hot context) and has 1 output.
-    Hidden sizes default to the output size (RP: C, as in the thesis' "2-2-1").
+    Hidden sizes default to the output size (RP: C, as in the thesis' "2-2-1");
+    ``output_gain = "auto"`` becomes ``derived_output_gain(targets)``.
 
     Parameters
     ----------
     config
         A loaded config.
-    n_contexts
-        The number of contexts of the targets (C).
+    targets
+        The targets it imitates (their C contexts and their speeds).
 
     Returns
     -------
@@ -436,6 +493,7 @@ def resolve(config: ExperimentConfig, n_contexts: int) -> ExperimentConfig:
     """
     a = config.architecture
     j = len(config.robot.active)
+    n_contexts = len(targets.labels)
     rp_in = n_contexts + (j if a.rp_input == "context+state" else 0)
     expected = {"forward_net": (2 * j, j, j), "inverse_net": (2 * j, j, j), "rp_net": (rp_in, n_contexts, 1)}
     nets = {}
@@ -452,20 +510,21 @@ def resolve(config: ExperimentConfig, n_contexts: int) -> ExperimentConfig:
         learning_rate_forward=rate if a.learning_rate_forward is None else a.learning_rate_forward,
         learning_rate_inverse=rate if a.learning_rate_inverse is None else a.learning_rate_inverse,
         learning_rate_rp=rate if a.learning_rate_rp is None else a.learning_rate_rp,
+        output_gain=derived_output_gain(targets, RobotConfig().control_dt) if a.output_gain == "auto" else a.output_gain,
         **nets,
     )
     return replace(config, architecture=resolved)
 
 
-def architecture_spec(config: ExperimentConfig, n_contexts: int) -> ArchitectureSpec:
+def architecture_spec(config: ExperimentConfig, targets: Targets) -> ArchitectureSpec:
     """The numeric architecture of a config.
 
     Parameters
     ----------
     config
         A loaded config (resolved here).
-    n_contexts
-        The number of contexts of the targets.
+    targets
+        The targets it imitates.
 
     Returns
     -------
@@ -476,11 +535,11 @@ def architecture_spec(config: ExperimentConfig, n_contexts: int) -> Architecture
     InputError
         As ``resolve``.
     """
-    a = resolve(config, n_contexts).architecture
+    a = resolve(config, targets).architecture
     return ArchitectureSpec(
         n_modules=a.modules,
         n_joints=len(config.robot.active),
-        n_contexts=n_contexts,
+        n_contexts=len(targets.labels),
         forward=parse_shape(a.forward_net),
         inverse=parse_shape(a.inverse_net),
         rp=parse_shape(a.rp_net),

@@ -40,11 +40,12 @@ import numpy as np
 from dance.core.errors import InputError
 from dance.core.files import atomic_write_json, atomic_write_text
 
-from .config import load_config, to_toml
+from .config import load_config, resolve, to_toml
 from .engine import RaySession, RunOutcome
 from .search_config import SearchConfig, decode, encode, load_search, settings_of
 from .search_report import write_report
 from .sweep import SweepRun, parse_experiments, prepare_runs, run_search_batch, table_csv
+from .targets import load_targets
 
 __all__ = ["EvolveResult", "Generation", "evolve", "make_strategy"]
 
@@ -134,8 +135,9 @@ def _read_state(path: Path, definition: dict) -> list[Generation]:
 
 
 def _start_values(experiment: str, sets: Sequence[str], search: SearchConfig) -> dict[str, float]:
-    """The searched parameters' values in the experiment's own config (unset ones: their low bound)."""
+    """The searched parameters' values in the experiment's resolved config (unset ones: their low bound)."""
     config = load_config(experiment, sets)
+    config = resolve(config, load_targets(config))  # derived values ("auto") as numbers
     out = {}
     for p in search.parameters:
         table, key = p.key.split(".")

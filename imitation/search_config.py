@@ -36,7 +36,7 @@ def _dotted_number_key(key: str) -> None:
     if table not in _SECTIONS or name not in toml_fields(_SECTIONS[table]):
         raise FieldError(f"= {key!r} is not a config key (TABLE.KEY, as --set takes it)")
     tp = toml_fields(_SECTIONS[table])[name].type
-    if tp not in (int, float, int | None, float | None):
+    if tp not in (int, float, int | None, float | None, float | str):  # float | str: a number or "auto"
         raise FieldError(f"= {key!r} is not a number in the config; only numbers can be searched")
 
 

@@ -39,7 +39,7 @@ from .engine import RaySession, RunOutcome, RunTask, check_same_settings, make_t
 from .rundir import RunDir, flatten_summary
 from .search_config import SearchConfig, load_search, run_fitness
 from .search_report import write_report
-from .targets import load_targets
+from .targets import Targets, load_targets
 
 __all__ = ["SweepResult", "SweepRun", "outcome_row", "parse_experiments", "parse_grid", "plan",
            "prepare_runs", "run_search_batch", "sweep", "table_csv"]
@@ -243,25 +243,25 @@ def prepare_runs(runs: Sequence[SweepRun], out: Path, epochs: int | None) -> Non
     """
     if out.exists() and not out.is_dir():
         raise InputError(out, "exists and is not a folder")
-    contexts: dict[tuple, int] = {}
+    loaded: dict[tuple, Targets] = {}
     for run in runs:
         run_dir = out / run.rel_dir
         if not RunDir(run_dir).config.is_file():
             continue
         config = load_config(run.experiment, run.settings, epochs=epochs, seed=run.seed)
         targets_key = (run.experiment, repr(config.targets), repr(config.robot))
-        if targets_key not in contexts:
-            contexts[targets_key] = len(load_targets(config).labels)
-        check_same_settings(run_dir, _resolved(config, contexts[targets_key]))
+        if targets_key not in loaded:
+            loaded[targets_key] = load_targets(config)
+        check_same_settings(run_dir, _resolved(config, loaded[targets_key]))
     try:
         (out / RUNS).mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError(out, f"cannot create the folder ({exc.strerror})") from None
 
 
-def _resolved(config: ExperimentConfig, n_contexts: int) -> ExperimentConfig:
+def _resolved(config: ExperimentConfig, targets: Targets) -> ExperimentConfig:
     try:
-        return resolve(config, n_contexts)
+        return resolve(config, targets)
     except InputError:  # a config the run itself will fail on: nothing to compare
         return config
 

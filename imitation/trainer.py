@@ -319,7 +319,7 @@ def load_run(run_dir: str | Path) -> Run:
     )
     if targets.joints != tuple(config.robot.active):
         raise InputError(files.checkpoint, "checkpoint targets do not match config.toml's robot.active")
-    spec = architecture_spec(config, len(targets.labels))
+    spec = architecture_spec(config, targets)
     if z["weights"].shape != (spec.n_params,):
         raise InputError(files.checkpoint, f"has {z['weights'].size} weights; config.toml's architecture needs {spec.n_params}")
     imitator = Imitator(spec, _robot_for(config), targets, z["weights"].astype(np.float64))
@@ -394,8 +394,8 @@ def train(
     """
     robot = _robot_for(config)
     targets = load_targets(config, robot)
-    config = resolve(config, len(targets.labels))
-    spec = architecture_spec(config, len(targets.labels))
+    config = resolve(config, targets)
+    spec = architecture_spec(config, targets)
     given_empty = out is not None and Path(out).is_dir()
     files = _new_run_dir(Path(out) if out is not None else None, config, Path(base_dir))
     try:

@@ -21,7 +21,7 @@ from dance.cli import main
 from dance.core.errors import InputError
 from imitation.config import experiment_names, load_config, resolve, to_toml
 from imitation.rundir import metric_columns
-from imitation.targets import SCRIPTS, read_angles_csv
+from imitation.targets import SCRIPTS, load_targets, read_angles_csv
 from imitation.trainer import DETAIL_DOC, load_run, resume, train
 
 REPO = Path(__file__).resolve().parents[1]
@@ -98,7 +98,7 @@ def test_short_scripted_runs_write_every_file(tmp_path, experiment):
     assert (result.dir / "recording.rrd").stat().st_size > 10_000
     # the resolved config reads back to the same config
     again = load_config(result.dir / "config.toml")
-    assert again == resolve(config, len(movements))
+    assert again == resolve(config, load_targets(config))
 
 
 def test_scripted_targets_follow_the_script():
@@ -178,7 +178,7 @@ def test_learning_reduces_the_feedback_ratio_ks(tmp_path):
 def config_weights(config) -> np.ndarray:
     from imitation.config import architecture_spec
 
-    return architecture_spec(config, 2).init_weights(config.run.seed)
+    return architecture_spec(config, load_targets(config)).init_weights(config.run.seed)
 
 
 def test_no_rrd_and_the_recording_reads_back(tmp_path):
@@ -275,11 +275,18 @@ def test_every_shipped_experiment_loads_and_thesis_files_keep_2006_values():
         for variant, rate in ((f"{name}-thesis", 0.01), (name, 0.1)):
             c = load_config(variant)
             a = c.architecture
+            # the shipped configs derive M from the targets' speeds (config.derived_output_gain)
+            expected_m = M if variant.endswith("-thesis") else "auto"
             assert (a.modules, c.run.epochs, a.feedback_gain, a.output_gain, a.sigma, a.error_proportion) == (
-                modules, epochs, K, M, sigma, P), variant
+                modules, epochs, K, expected_m, sigma, P), variant
             assert (a.forward_net, a.inverse_net, a.rp_net, a.learning_rate, a.bptt_depth) == (net, net, rp, rate, 1)
         assert load_config(name).robot == load_config(f"{name}-thesis").robot
     assert to_toml(load_config("ks")).count("learning_rate = 0.1") == 1
+    # "auto" resolves to the thesis' M where it holds the speeds, more for YMCA's letter jumps
+    assert resolve(load_config("ks"), load_targets(load_config("ks"))).architecture.output_gain == 2.0
+    assert load_config("ks", ["architecture.output_gain=auto"]).architecture.output_gain == "auto"
+    with pytest.raises(InputError, match='output_gain must be a number of rad/s > 0 or "auto"'):
+        load_config("ks", ["architecture.output_gain=-1"])
 
 
 def test_resolved_config_round_trips_odd_strings(tmp_path):
