@@ -832,7 +832,7 @@ def hypothesis_table(summary: Summary | None, evaluation: EvalReport | None = No
 _MODE_MEANINGS = {
     "feedback": "as trained (u = u_fb + Σλu)",
     "feedforward": "K = 0: inverse models alone",
-    "no_context": "predictors get a constant",
+    "no_context": "no label: recognised priors",
     "shuffled": "movements reordered",
     "shuffled_feedforward": "reordered, K = 0",
 }

@@ -25,9 +25,9 @@ the reference gives each movement its own module.
 Modes (``MODES``, eval.json's ``modes``). Besides the evaluated epoch, every evaluation
 runs one action-generation epoch in each mode and records ``rundir.ModeNumbers`` for it:
 ``feedback`` (the architecture as trained), ``feedforward`` (K = 0: the commands of the
-inverse models alone, so the tracking is the learnt skill's), ``no_context`` (the
-predictors get the constant control input (1/C, …, 1/C): the modules are chosen by what
-the architecture itself sees), and ``shuffled`` / ``shuffled_feedforward`` (the same two on
+inverse models alone, so the tracking is the learnt skill's), ``no_context`` (no label:
+the predictors get the constant control input (1/C, …, 1/C) and their priors are the
+responsibilities recognised from the demonstration, ``imitation.recognition``), and ``shuffled`` / ``shuffled_feedforward`` (the same two on
 the movements reordered with ``seed``, as ``shuffle`` reorders them; left out for a target
 of one movement). NMI and boundary F1 score the winners against the true movements.
 

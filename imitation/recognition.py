@@ -64,7 +64,7 @@ class RecognitionSettings:
     """
 
     switch_prob: float = 0.3
-    sharpness: float = 2.0
+    sharpness: float = 4.0
 
     def __post_init__(self) -> None:
         if not 0.0 < self.switch_prob <= 1.0:

@@ -146,7 +146,7 @@ class Summary(EpochHypotheses):
     #: after training, one action-generation epoch per test mode (``ModeNumbers``); None in
     #: a summary.json written without them. feedforward: the tracking with K = 0;
     #: feedback_share: Σ|u_fb| / Σ|u| with the feedback on; no_context: NMI and boundary F1
-    #: with the predictors given the constant control input
+    #: without the label (the priors recognised from the demonstration, imitation.recognition)
     tracking_feedforward_deg: float | None = None
     feedback_share: float | None = None
     nmi_no_context: float | None = None

@@ -710,7 +710,7 @@ class TrainResult:
             f"  winner transitions {s.transitions}; responsibility predictor p mean {s.rp_mean:.3f}, "
             f"s.d. {s.rp_std:.3f}",
             f"  learning off: feedback share {s.feedback_share:.3f}; tracking with K = 0 "
-            f"{s.tracking_feedforward_deg:.2f} deg; NMI with a constant context {s.nmi_no_context:.2f}",
+            f"{s.tracking_feedforward_deg:.2f} deg; NMI without the label {s.nmi_no_context:.2f}",
             f"  wrote {self.dir}/ ({RunDir.SUMMARY}, {RunDir.METRICS}, {RunDir.CHECKPOINT}, {RunDir.EPOCHS}/"
             + (f", {RunDir.RECORDING})" if RunDir(self.dir).recording.exists() else ")"),
         ]
