@@ -163,7 +163,7 @@ def _csv_bytes(demo: Targets, lam: np.ndarray, assignment: dict[str, int]) -> by
 
 def _blueprint(n: int) -> rrb.Blueprint:
     def plot(name: str, entity: str, **kw) -> rrb.TimeSeriesView:
-        return rrb.TimeSeriesView(name=name, origin=f"/step/{entity}", **kw)
+        return rrb.TimeSeriesView(name=name, origin=f"/step/{entity}", plot_legend=rrb.PlotLegend(visible=False), **kw)
 
     return rrb.Blueprint(
         rrb.Horizontal(
@@ -176,8 +176,8 @@ def _blueprint(n: int) -> rrb.Blueprint:
             ),
             rrb.Vertical(
                 rrb.StateTimelineView(name="true movement / recognised (module's movement)", origin="/step/movement"),
-                plot("λ per module (colour of the module)", "lambda", axis_y=rrb.ScalarAxis(range=(-0.02, 1.02))),
-                plot("evidence per module: log10 √(e_f · e_u), lower is better", "evidence"),
+                plot("λ per module (the robot's colour is the winner's)", "lambda", axis_y=rrb.ScalarAxis(range=(-0.02, 1.02))),
+                plot("evidence per module: log10 √(e_f · e_u), lower is better (colour of the module)", "evidence"),
                 row_shares=[2, 3, 3],
             ),
             column_shares=[2, 3],
@@ -218,9 +218,13 @@ def _write_recording(path: Path, run, demo: Targets, lam: np.ndarray, evidence: 
     winner = lam.argmax(axis=1)
     named = np.array([f"module {w}" + (f" ({stands_for[w]})" if w in stands_for else "") for w in winner], dtype=object)
     palette = movement_palette(list(dict.fromkeys(true)))
-    for entity, labels in (("step/movement/true", true), ("step/movement/recognised", named)):
+    # a recognised module in the colour of the movement it stands for, so right and wrong show at a glance
+    module_palette = {f"module {i}" + (f" ({stands_for[i]})" if i in stands_for else ""):
+                      palette.get(stands_for.get(i), module_color(i)) for i in range(n)}
+    for entity, labels, colours in (("step/movement/true", true, palette),
+                                    ("step/movement/recognised", named, module_palette)):
         change = np.r_[True, labels[1:] != labels[:-1]]
-        log_states(rec, entity, "step", step[change], labels[change], palette if entity.endswith("true") else None)
+        log_states(rec, entity, "step", step[change], labels[change], colours)
     demonstrator.log_poses(rec, "step", step, demo.angles, demo.joints)
     rgba = np.array([(*module_color(i), 255) for i in range(n)], dtype=np.uint8)
     demonstrator.log_colors(rec, "step", step, rgba[winner])
