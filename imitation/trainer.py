@@ -337,7 +337,7 @@ def load_run(run_dir: str | Path) -> Run:
     )
     if targets.joints != tuple(config.robot.active):
         raise InputError(files.checkpoint, "checkpoint targets do not match config.toml's robot.active")
-    spec = architecture_spec(config, len(targets.labels))
+    spec = architecture_spec(config, targets)
     if z["weights"].shape != (spec.n_params,):
         raise InputError(files.checkpoint, f"has {z['weights'].size} weights; config.toml's architecture needs {spec.n_params}")
     imitator = Imitator(spec, _robot_for(config), targets, z["weights"].astype(np.float64))
@@ -424,10 +424,10 @@ def train(
     """
     robot = _robot_for(config)
     targets = load_targets(config, robot)
-    config = resolve(config, len(targets.labels))
+    config = resolve(config, targets)
     n_movements = len(movement_segments(targets.context))
     config = resolve_curriculum(config, n_movements)
-    spec = architecture_spec(config, len(targets.labels))
+    spec = architecture_spec(config, targets)
     given_empty = out is not None and Path(out).is_dir()
     files = _new_run_dir(Path(out) if out is not None else None, config, Path(base_dir))
     try:
@@ -759,7 +759,7 @@ class TrainResult:
             f"  winner transitions {s.transitions}; responsibility predictor p mean {s.rp_mean:.3f}, "
             f"s.d. {s.rp_std:.3f}",
             f"  learning off: feedback share {s.feedback_share:.3f}; tracking with K = 0 "
-            f"{s.tracking_feedforward_deg:.2f} deg; NMI with a constant context {s.nmi_no_context:.2f}",
+            f"{s.tracking_feedforward_deg:.2f} deg; NMI without the label {s.nmi_no_context:.2f}",
             f"  wrote {self.dir}/ ({RunDir.SUMMARY}, {RunDir.METRICS}, {RunDir.CHECKPOINT}, {RunDir.EPOCHS}/"
             + (f", {RunDir.RECORDING})" if RunDir(self.dir).recording.exists() else ")"),
         ]
