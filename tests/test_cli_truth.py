@@ -129,17 +129,11 @@ def test_full_disk_is_one_line_and_leaves_nothing(small_fs):
     assert list(small_fs.iterdir()) == []  # not even the folder it made
 
 
-@pytest.mark.skip(reason="rerun-sdk 0.41: after its file writer fails, RecordingStream.disconnect() "
-                         "can block for ever (seen in a clean-clone run); the one-line error is covered "
-                         "through `dance ingest` on the same full disk above")
-def test_a_full_disk_under_rerun_is_the_same_one_line(small_fs, monkeypatch):
-    """Rerun's file writer stops at a failed write and its plain flush() may then wait for ever."""
+def test_a_full_disk_under_rerun_is_the_same_one_line(small_fs):
+    """A recording's failed write is the OSError of our own write of its file, at once."""
     import rerun as rr
 
-    import dance.core.rrd
-
-    monkeypatch.setattr(dance.core.rrd, "FLUSH_STALL_S", 2.0)  # the file stops growing at once
-
+    t0 = time.perf_counter()
     full_disk = r"points\.rrd: cannot write \(No space left on device\)"
     with pytest.raises(InputError, match=full_disk), OutputSet(small_fs / "rec") as out:
         rec = open_rrd(out.path("points.rrd"), application_id="dance_test", recording_id="full-disk")
@@ -148,6 +142,7 @@ def test_a_full_disk_under_rerun_is_the_same_one_line(small_fs, monkeypatch):
             rec.log("points", rr.Points3D(np.random.default_rng(i).random((500, 3))))
         close_rrd(rec)
     assert list(small_fs.iterdir()) == []
+    assert time.perf_counter() - t0 < 10.0  # no wait for a writer that stopped
 
 
 def test_full_disk_in_training_resumes_from_its_checkpoint(small_fs, tmp_path):

@@ -32,9 +32,11 @@ EPOCHS = 12  # detail epochs 0, 5, 10, 11
 
 
 def _read(path: Path) -> tuple[list[str], dict[str, set[str]], dict[str, tuple[int, int]]]:
-    """Application ids, the timelines of each entity and the span of each timeline."""
+    """Application ids, the timelines of each entity and the span of each timeline (and a default
+    blueprint of the same application id beside the recording)."""
     reader = RrdReader(path)
     apps = [r.application_id for r in reader.recordings()]
+    assert [b.application_id for b in reader.blueprints()] == apps  # its own default blueprint, in the file
     timelines: dict[str, set[str]] = {}
     span: dict[str, tuple[int, int]] = {}
     for chunk in reader.stream():

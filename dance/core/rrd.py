@@ -1,13 +1,13 @@
-"""Rerun recording streams: to a file (saved through ``OutputSet``), a spawned viewer or a viewer at a URL."""
+"""Rerun recording streams: to a file (saved through ``OutputSet``, written by this process), a spawned
+viewer or a viewer at a URL."""
 
 from __future__ import annotations
 
-import contextlib
 import errno
 import functools
 import os
-import re
-import time
+import threading
+import weakref
 from dataclasses import dataclass
 from typing import Literal
 
@@ -140,16 +140,17 @@ def open_stream(sink: Sink, blueprint=None, *, application_id: str, recording_id
     -------
     rerun.RecordingStream
         The stream to log to.
+
+    Raises
+    ------
+    OSError
+        When the file of a ``"save"`` sink cannot be made.
     """
     rec = rr.RecordingStream(application_id, recording_id=recording_id)
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
     if sink.kind == "save":
-        try:
-            rec.save(str(sink.target), default_blueprint=blueprint)
-        except RuntimeError as exc:
-            raise _write_failure(exc, sink.target) from None
-        _saving_to[id(rec)] = sink.target
+        _drains[rec] = _FileDrain(rec, str(sink.target), blueprint)
     elif sink.kind == "spawn":
         rec.spawn(default_blueprint=blueprint)
     else:
@@ -180,26 +181,72 @@ def open_rrd(path: str | os.PathLike, blueprint=None, *, application_id: str,
     return open_stream(Sink.save(path), blueprint, application_id=application_id, recording_id=recording_id)
 
 
-#: The file each open stream saves to, for the error of a failed write (the stream does not say).
-_saving_to: dict[int, str] = {}
+class _FileDrain:
+    """The file of a saved stream, written by this process: Rerun encodes into a pipe, a thread
+    copies the pipe into the file.
 
-#: Longest wait for Rerun's writer while the file does not grow (a full disk would otherwise
-#: hang ``flush()`` for ever: its writer thread stops at the first failed write and the
-#: default wait never ends); a stream to a viewer waits this long in all.
-FLUSH_STALL_S = 20.0
-#: Each wait of ``flush()`` between two looks at the file's size.
-FLUSH_POLL_S = 1.0
+    Rerun's own file sink stops at its first failed write, and its ``flush()`` and
+    ``disconnect()`` may then wait for ever. A pipe never refuses Rerun's writes, because
+    the thread keeps reading it to the end; a failed write of the file (a full disk) is kept
+    as the OSError it is, the rest of the stream read and dropped, and ``finish`` raises it.
+    Rerun's file sink on ``/dev/fd/N`` still writes the one stream, with its footer, that a
+    file of its own would hold (``rr.binary_stream()`` would not: every read of it is a
+    complete stream, header to footer, and ``RrdReader`` refuses them one after the other).
+    """
+
+    #: The most the thread reads from the pipe at once.
+    READ_BYTES = 1 << 20
+
+    def __init__(self, rec: rr.RecordingStream, path: str, blueprint) -> None:
+        self.path = path
+        self.error: OSError | None = None
+        file = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)  # an error here: at once
+        read_end, write_end = os.pipe()
+        self._thread = threading.Thread(target=self._copy, args=(read_end, file), name=f"rrd {path}", daemon=True)
+        self._thread.start()
+        try:
+            rec.save(f"/dev/fd/{write_end}", default_blueprint=blueprint)  # Rerun opens its own end
+        finally:
+            os.close(write_end)  # the pipe ends when Rerun closes its end (or at once, had save failed)
+
+    def _copy(self, read_end: int, file: int) -> None:
+        try:
+            with open(file, "wb") as out:
+                while chunk := os.read(read_end, self.READ_BYTES):
+                    if self.error is None:
+                        try:
+                            out.write(chunk)
+                        except OSError as exc:
+                            self.error = exc
+        except OSError as exc:  # closing it: the buffered rest, on a full disk
+            self.error = self.error or exc
+        finally:
+            os.close(read_end)
+
+    def finish(self, shown: str | os.PathLike | None = None) -> None:
+        """Wait for the file's last bytes (Rerun has closed its end of the pipe).
+
+        Parameters
+        ----------
+        shown
+            The file to name in the error (default: the one written).
+
+        Raises
+        ------
+        OSError
+            The failed write, with the file's name.
+        """
+        self._thread.join()
+        if self.error is not None:
+            code = self.error.errno or errno.EIO
+            raise OSError(code, os.strerror(code), os.fspath(shown or self.path))
 
 
-def _write_failure(exc: RuntimeError, path: str | os.PathLike) -> OSError:
-    """Rerun's RuntimeError of a failed file write as the OSError it was (errno, the file)."""
-    found = re.search(r"os error (\d+)", str(exc))
-    if found:
-        code = int(found.group(1))
-    else:  # "File-writer thread shut down prematurely": the writer's reason went to its log
-        stats = os.statvfs(os.path.dirname(os.path.abspath(path)))
-        code = errno.ENOSPC if stats.f_bavail == 0 else errno.EIO
-    return OSError(code, os.strerror(code), os.fspath(path))
+#: The file of each stream saving to one (weak: a stream never closed does not stay alive).
+_drains: weakref.WeakKeyDictionary[rr.RecordingStream, _FileDrain] = weakref.WeakKeyDictionary()
+
+#: Longest wait of ``close_rrd`` for a viewer to take the rest of a stream.
+VIEWER_FLUSH_S = 10.0
 
 
 def close_rrd(rec: rr.RecordingStream, path: str | os.PathLike | None = None) -> None:
@@ -208,9 +255,9 @@ def close_rrd(rec: rr.RecordingStream, path: str | os.PathLike | None = None) ->
     Parameters
     ----------
     rec : rerun.RecordingStream
-        A stream from ``open_stream`` / ``open_rrd`` (or one saving to ``path``).
+        A stream from ``open_stream`` / ``open_rrd``.
     path : str or os.PathLike, optional
-        The file it saves to, for a stream not made by ``open_stream``.
+        The file to name in the error of a failed write (default: the one it saves to).
 
     Raises
     ------
@@ -218,34 +265,16 @@ def close_rrd(rec: rr.RecordingStream, path: str | os.PathLike | None = None) ->
         When the file could not be written (a full disk, a folder gone read-only), with
         the file's name, as every other failed write of a stage.
     """
-    path = _saving_to.pop(id(rec), path or "")
+    drain = _drains.pop(rec, None)
     try:
-        _flush(rec, os.fspath(path))
-    except RuntimeError as exc:
-        raise _write_failure(exc, path) from None
+        if drain is None:
+            rec.flush(timeout_sec=VIEWER_FLUSH_S)
+        else:
+            rec.flush()  # never blocks for long: the thread reads the pipe to its end
     finally:
-        rec.disconnect()
-
-
-def _flush(rec: rr.RecordingStream, path: str) -> None:
-    """``rec.flush()``, waiting as long as the file keeps growing; Rerun's error (or its
-    timeout) once it has not grown for ``FLUSH_STALL_S``."""
-    if not path:
-        rec.flush(timeout_sec=FLUSH_STALL_S)
-        return
-    size, stalled_since = -1, time.monotonic()
-    while True:
-        try:
-            rec.flush(timeout_sec=FLUSH_POLL_S)
-            return
-        except RuntimeError:
-            now = size
-            with contextlib.suppress(OSError):
-                now = os.path.getsize(path)
-            if now != size:
-                size, stalled_since = now, time.monotonic()
-            elif time.monotonic() - stalled_since > FLUSH_STALL_S:
-                raise
+        rec.disconnect()  # closes Rerun's end of the pipe
+    if drain is not None:
+        drain.finish(path)
 
 
 @functools.cache
