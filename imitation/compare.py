@@ -75,6 +75,8 @@ METRICS: tuple[tuple[str, str], ...] = (
     ("transitions", "winner changes in the last epoch (counting the first)"),
     ("tracking_mae_deg", "tracking error, last epoch, feedback on (°)"),
     ("tracking_feedforward_deg", "tracking error, learning off, feedback off (K = 0) (°)"),
+    ("tracking_shuffled_feedforward_deg", "tracking error, movements reordered, feedback off (K = 0) (°)"),
+    ("forgetting_feedforward_deg", "sequential curriculum: forgetting, feedback off (°)"),
     ("feedback_share", "feedback share Σ|u_fb| / Σ|u|, learning off"),
     ("nmi_no_context", "NMI without the label (recognised priors), learning off"),
     ("boundary_f1_no_context", "boundary F1 without the label (recognised priors)"),

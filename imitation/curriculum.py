@@ -33,13 +33,15 @@ from dataclasses import replace
 
 import numpy as np
 
+from dance.core.errors import InputError
+
 from .architecture import Imitator
 from .metrics import epoch_mode_numbers
 from .rundir import CurriculumBlock, CurriculumMovement, CurriculumReport
 from .targets import Targets
 
 __all__ = ["FORGETTING_MODES", "Curriculum", "curriculum_report", "epoch_order", "movement_errors",
-           "movement_segments", "reorder_targets"]
+           "movement_order", "movement_segments", "reorder_targets"]
 
 #: The test modes (``architecture.TEST_MODES``) each movement is measured in.
 FORGETTING_MODES = ("feedback", "feedforward")
@@ -101,6 +103,35 @@ def reorder_targets(targets: Targets, order: list[int]) -> Targets:
     first = segments[order[0]][0]
     initial = targets.initial.copy() if first == 0 else targets.angles[first - 1].copy()
     return replace(targets, angles=targets.angles[rows].copy(), context=targets.context[rows].copy(), initial=initial)
+
+
+def movement_order(n_movements: int, seed: int) -> list[int]:
+    """A permutation of the movements from ``seed`` that is never the original order.
+
+    Parameters
+    ----------
+    n_movements
+        How many movements.
+    seed
+        Seed of ``numpy.random.default_rng``.
+
+    Returns
+    -------
+    list[int]
+        The new order (indices into the movements); rotated by one where the draw gave
+        the original order.
+
+    Raises
+    ------
+    InputError
+        With fewer than two movements.
+    """
+    if n_movements < 2:
+        raise InputError("--shuffle-movements", f"the target has {n_movements} movement; nothing to reorder")
+    order = np.random.default_rng(seed).permutation(n_movements)
+    if np.array_equal(order, np.arange(n_movements)):
+        order = np.roll(order, 1)
+    return [int(k) for k in order]
 
 
 def epoch_order(seed: int, epoch: int, n_movements: int) -> list[int]:

@@ -65,7 +65,7 @@ from dance.core.errors import InputError
 from dance.core.rrd import close_rrd, open_rrd
 
 from .architecture import EpochLog, Imitator
-from .curriculum import movement_segments, reorder_targets
+from .curriculum import movement_order, movement_segments, reorder_targets
 from .metrics import context_assignment, detail_hypotheses, epoch_mode_numbers
 from .recording import log_epoch_steps, robot_drawings, style_step_series
 from .rundir import EvalMovement, EvalRecognition, EvalReference, EvalReport, ModeNumbers, RunDir, metric_columns
@@ -98,37 +98,8 @@ MODES: dict[str, tuple[str, bool]] = {
 }
 
 # ------------------------------------------------------------------ movement reordering
-# ``movement_segments`` and ``reorder_targets`` are ``imitation.curriculum``'s (training
-# reorders movements too), named here as well.
-
-
-def movement_order(n_movements: int, seed: int) -> list[int]:
-    """A permutation of the movements from ``seed`` that is never the original order.
-
-    Parameters
-    ----------
-    n_movements
-        How many movements.
-    seed
-        Seed of ``numpy.random.default_rng``.
-
-    Returns
-    -------
-    list[int]
-        The new order (indices into the movements); rotated by one where the draw gave
-        the original order.
-
-    Raises
-    ------
-    InputError
-        With fewer than two movements.
-    """
-    if n_movements < 2:
-        raise InputError("--shuffle-movements", f"the target has {n_movements} movement; nothing to reorder")
-    order = np.random.default_rng(seed).permutation(n_movements)
-    if np.array_equal(order, np.arange(n_movements)):
-        order = np.roll(order, 1)
-    return [int(k) for k in order]
+# ``movement_order``, ``movement_segments`` and ``reorder_targets`` are
+# ``imitation.curriculum``'s (training reorders movements too), named here as well.
 
 
 # ------------------------------------------------------------------------- evaluation

@@ -92,7 +92,6 @@ DEMONSTRATOR_RGBA = (150, 150, 150, 110)
 DESIRED_RGB = (90, 170, 255)
 ACTUAL_RGB = (255, 165, 50)
 MAX_DETAIL_TABS = 13
-_FLUSH_TIMEOUT_S = 10.0  # the longest the end of a run waits for a live viewer
 _LIGHT = (225, 225, 225)  # a single series
 _MID = (150, 150, 150)  # its s.d.
 #: Muted band colours of the movements (states), in the order the labels first appear.
@@ -554,7 +553,6 @@ class LiveRecording:
         """
         self._flush_curves()
         try:
-            self.rec.flush(timeout_sec=_FLUSH_TIMEOUT_S)
+            close_rrd(self.rec)  # a file sink (Sink.save): its copying thread is waited for, a failed write raised
         except RuntimeError as exc:  # the SDK's error when the viewer never answered
             print(f"warning: live recording not delivered ({exc})", file=sys.stderr)
-        self.rec.disconnect()

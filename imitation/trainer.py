@@ -65,7 +65,15 @@ from sim.robot import Robot
 
 from .architecture import FWD, INV, RP, ArchitectureSpec, EpochLog, Imitator, epoch_sigma, run_epoch
 from .config import ExperimentConfig, architecture_spec, load_config, resolve, resolve_curriculum, to_toml
-from .curriculum import FORGETTING_MODES, Curriculum, curriculum_report, movement_errors, movement_segments
+from .curriculum import (
+    FORGETTING_MODES,
+    Curriculum,
+    curriculum_report,
+    movement_errors,
+    movement_order,
+    movement_segments,
+    reorder_targets,
+)
 from .metrics import detail_hypotheses, epoch_mode_numbers
 from .recording import LiveRecording, write_recording
 from .rundir import RunDir, Summary, Timing, detail_epochs, metric_columns
@@ -700,6 +708,10 @@ def summarise(run: Run, timing: Timing) -> Summary:
     tolerance = run.config.hypotheses.boundary_tolerance
     modes = {mode: epoch_mode_numbers(run.imitator.imitate(mode), run.targets, tolerance)
              for mode in ("feedback", "feedforward", "no_context")}  # learning off: the weights stay
+    segments = len(movement_segments(run.targets.context))
+    reordered = reorder_targets(run.targets, movement_order(segments, 0)) if segments > 1 else None
+    shuffled_ff = (epoch_mode_numbers(run.imitator.imitate("feedforward", reordered), reordered, tolerance)
+                   if reordered is not None else None)  # the movements in another order, K = 0
     wall = timing.wall_seconds
     return Summary(
         experiment=run.config.experiment,
@@ -730,6 +742,7 @@ def summarise(run: Run, timing: Timing) -> Summary:
         feedback_share=modes["feedback"]["feedback_share"],
         nmi_no_context=modes["no_context"]["nmi_winner_context"],
         boundary_f1_no_context=modes["no_context"]["boundary_f1"],
+        tracking_shuffled_feedforward_deg=None if shuffled_ff is None else shuffled_ff["tracking_mae_deg"],
         forgetting_feedback_deg=forgetting.get("feedback"),
         forgetting_feedforward_deg=forgetting.get("feedforward"),
     )
