@@ -102,6 +102,13 @@ K(θ'_t − θ_{t+1}) / 2M, so their learning does not slow as the applied feedb
 Action generation (learning off) applies the full K, so its feedback share measures how
 much the controller still has to add, not how far K has faded.
 
+Memory (``memory``, the ``NETWORK_KINDS`` that keep one; all three by default, as in the
+thesis): a network kind not listed is a plain feedforward network, h_t = f(W_in x_t + b_h).
+Its context input is the cleared memory (0) at every step, so W_ctx is neither used nor
+learnt, and its error of step t never flows into earlier steps whatever ``bptt_depth``.
+Without memory a predictor cannot count the steps of a constant input, and an inverse
+model cannot learn which movement came before (docs/results.md, "Networks without memory").
+
 Test modes (``TEST_MODES``, ``Imitator.imitate``): action generation with learning off,
 as trained (``feedback``), with K = 0 so the command is Σ_i λ_t^i u_t^i alone
 (``feedforward``: what the inverse models have learnt), or with the predictors given the
@@ -132,6 +139,7 @@ from .targets import Targets
 __all__ = [
     "COUPLINGS",
     "LEARNING_MODES",
+    "NETWORK_KINDS",
     "RP_INPUTS",
     "TEST_MODES",
     "VARIANTS",
@@ -179,12 +187,15 @@ VARIANTS = tuple(VARIANT_SCHEMES)
 
 # network kinds within a module; network k of module i is row 3·i + kind of the net table
 FWD, INV, RP = 0, 1, 2
+#: the names of the network kinds FWD, INV, RP (``ArchitectureSpec.memory`` lists them)
+NETWORK_KINDS = ("forward", "inverse", "rp")
 
 # integer parameters of the kernel (ip[...])
 IP_MODULES, IP_JOINTS, IP_DEPTH, IP_COUPLING = 0, 1, 2, 3
 IP_RP_TARGET, IP_CONSCIENCE, IP_ANNEAL, IP_TEMPORAL, IP_RP_STATE, IP_BATCH, IP_STATE = 4, 5, 6, 7, 8, 9, 10
 IP_FADE = 11
-N_IP = 12
+IP_MEMORY = 12  # ip[IP_MEMORY + kind] = 1 when networks of that kind keep their Elman memory
+N_IP = 15
 # float parameters of the kernel (fp[...])
 FP_K, FP_M, FP_SIGMA, FP_P, FP_RATE_FWD, FP_RATE_INV, FP_RATE_RP = 0, 1, 2, 3, 4, 5, 6
 FP_BALANCE, FP_USAGE_RATE, FP_SIGMA_START, FP_SIGMA_EPOCHS, FP_SWITCH = 7, 8, 9, 10, 11
@@ -233,6 +244,9 @@ class ArchitectureSpec:
         One of ``RP_INPUTS``.
     balance, usage_rate, sigma_start, sigma_epochs, switch_prior
         β, η, σ_0, τ and α of the variants (module docstring).
+    memory
+        The ``NETWORK_KINDS`` that keep their Elman memory; the others are feedforward
+        (module docstring, "Memory").
     """
 
     n_modules: int
@@ -261,6 +275,7 @@ class ArchitectureSpec:
     sigma_start: float = 0.5  # σ_0 of the annealing
     sigma_epochs: float = 1000.0  # τ of the annealing, in epochs
     switch_prior: float = 0.1  # α of the temporal prior
+    memory: tuple[str, ...] = NETWORK_KINDS  # the network kinds with an Elman memory
 
     @property
     def scheme(self) -> Scheme:
@@ -344,7 +359,15 @@ class ArchitectureSpec:
         -------
         np.ndarray
             int64 (``N_IP``,), indexed by the ``IP_*`` constants.
+
+        Raises
+        ------
+        ValueError
+            When ``memory`` names a kind not in ``NETWORK_KINDS``.
         """
+        unknown = set(self.memory) - set(NETWORK_KINDS)
+        if unknown:
+            raise ValueError(f"unknown network kinds {sorted(unknown)}; kinds are {', '.join(NETWORK_KINDS)}")
         s = self.scheme
         ip = np.zeros(N_IP, dtype=np.int64)
         ip[IP_MODULES] = self.n_modules
@@ -359,6 +382,8 @@ class ArchitectureSpec:
         ip[IP_BATCH] = LEARNING_MODES.index(self.learning)
         ip[IP_STATE] = self.n_net_params if self.n_state else -1
         ip[IP_FADE] = int(self.feedback_gain_end is not None)
+        for kind, name in enumerate(NETWORK_KINDS):
+            ip[IP_MEMORY + kind] = int(name in self.memory)
         return ip
 
     def fparams(self) -> np.ndarray:
@@ -612,10 +637,11 @@ def learning_responsibilities(lam, proportion, out):
 
 
 @numba.njit(cache=True)
-def _activate(w, nets, k, t, log, h_out, y_out):
-    """Run network k at step t on ``log.inputs[k, t]`` with context ``log.hidden[k, t]``."""
+def _activate(w, nets, k, t, memory, log, h_out, y_out):
+    """Run network k at step t on ``log.inputs[k, t]`` with context ``log.hidden[k, t]``
+    (``memory`` 0: the cleared memory ``log.hidden[k, 0]`` = 0 at every step, a feedforward net)."""
     off, n_in, n_hid, n_out = nets[k, 0], nets[k, 1], nets[k, 2], nets[k, 3]
-    elman_forward(w, off, n_in, n_hid, n_out, log.inputs[k, t], log.hidden[k, t], h_out, y_out)
+    elman_forward(w, off, n_in, n_hid, n_out, log.inputs[k, t], log.hidden[k, t if memory else 0], h_out, y_out)
     for j in range(n_hid):
         log.hidden[k, t + 1, j] = h_out[j]
     for o in range(n_out):
@@ -623,14 +649,24 @@ def _activate(w, nets, k, t, log, h_out, y_out):
 
 
 @numba.njit(cache=True)
-def _backprop(w, g, nets, k, t, depth, log, err, scale, d_h, d_prev):
+def _backprop(w, g, nets, k, t, depth, memory, log, err, scale, d_h, d_prev, pair):
+    """(5.6) for network k's output of step t; ``memory`` 0 (a feedforward net): step t
+    alone, seen as the first step of an epoch (context 0, so W_ctx gets no change and
+    nothing flows into earlier steps), ``pair`` (2, ≥ H) scratch for its [0, h_t]."""
     off, n_in, n_hid, n_out = nets[k, 0], nets[k, 1], nets[k, 2], nets[k, 3]
-    elman_backward(w, g, off, n_in, n_hid, n_out, log.inputs[k], log.hidden[k], t, depth,
+    if memory:
+        elman_backward(w, g, off, n_in, n_hid, n_out, log.inputs[k], log.hidden[k], t, depth,
+                       log.outputs[k, t], err, scale, d_h, d_prev)
+        return
+    for j in range(n_hid):
+        pair[0, j] = 0.0
+        pair[1, j] = log.hidden[k, t + 1, j]
+    elman_backward(w, g, off, n_in, n_hid, n_out, log.inputs[k, t:t + 1], pair, 0, 1,
                    log.outputs[k, t], err, scale, d_h, d_prev)
 
 
 @numba.njit(cache=True)
-def _learn(w, g, nets, ip, fp, t, targets_rad, log, err, d_h, d_prev, lik):
+def _learn(w, g, nets, ip, fp, t, targets_rad, log, err, d_h, d_prev, lik, pair):
     """(5.6) learning of every network from step t's errors (x_{t+1} is known).
 
     Online (the thesis) applies the change after the step; ``batch`` only sums it in ``g``
@@ -644,7 +680,8 @@ def _learn(w, g, nets, ip, fp, t, targets_rad, log, err, d_h, d_prev, lik):
         # forward model: error x_{t+1} − x̂_{t+1}^i, gated by λ̃^i
         for j in range(nj):
             err[j] = log.x[t + 1, j] - log.xhat[t, i, j]
-        _backprop(w, g, nets, 3 * i + FWD, t, depth, log, err, fp[FP_RATE_FWD] * lam_l[i], d_h, d_prev)
+        _backprop(w, g, nets, 3 * i + FWD, t, depth, ip[IP_MEMORY + FWD], log, err, fp[FP_RATE_FWD] * lam_l[i],
+                  d_h, d_prev, pair)
         # inverse model: error u_fb,t+1 in sigmoid-output units (u = M(2y − 1) ⇒ Δy = Δu/2M);
         # under the feedback fade the error keeps the full K: K(θ'_t − θ_{t+1})/2M
         for j in range(nj):
@@ -652,7 +689,8 @@ def _learn(w, g, nets, ip, fp, t, targets_rad, log, err, d_h, d_prev, lik):
                 err[j] = fp[FP_K] * (targets_rad[t, j] - log.theta[t + 1, j]) / (2.0 * M)
             else:
                 err[j] = log.u_fb[t + 1, j] / (2.0 * M)
-        _backprop(w, g, nets, 3 * i + INV, t, depth, log, err, fp[FP_RATE_INV] * lam_l[i], d_h, d_prev)
+        _backprop(w, g, nets, 3 * i + INV, t, depth, ip[IP_MEMORY + INV], log, err, fp[FP_RATE_INV] * lam_l[i],
+                  d_h, d_prev, pair)
         # responsibility predictor, not multiplied by λ again: thesis λ̃^i − p^i;
         # posterior λ^i − p^i; likelihood l^i/Σl − p^i
         if rp_target == RPT_POSTERIOR:
@@ -661,7 +699,7 @@ def _learn(w, g, nets, ip, fp, t, targets_rad, log, err, d_h, d_prev, lik):
             err[0] = lik[i] - log.p[t, i]
         else:
             err[0] = lam_l[i] - log.p[t, i]
-        _backprop(w, g, nets, 3 * i + RP, t, depth, log, err, fp[FP_RATE_RP], d_h, d_prev)
+        _backprop(w, g, nets, 3 * i + RP, t, depth, ip[IP_MEMORY + RP], log, err, fp[FP_RATE_RP], d_h, d_prev, pair)
     if ip[IP_BATCH] == 0:  # online: apply now
         _apply(w, g)
 
@@ -723,13 +761,13 @@ def _predict(w, nets, ip, fp, t, targets, context, log, h_tmp, y_tmp):
         log.inputs[k, t, :nc] = context[t]
         if ip[IP_RP_STATE]:
             log.inputs[k, t, nc : nc + nj] = x_t
-        _activate(w, nets, k, t, log, h_tmp, y_tmp)
+        _activate(w, nets, k, t, ip[IP_MEMORY + RP], log, h_tmp, y_tmp)
         log.p[t, i] = y_tmp[0]
     for i in range(n):
         k = 3 * i + INV
         log.inputs[k, t, :nj] = x_t
         log.inputs[k, t, nj : 2 * nj] = targets[t]
-        _activate(w, nets, k, t, log, h_tmp, y_tmp)
+        _activate(w, nets, k, t, ip[IP_MEMORY + INV], log, h_tmp, y_tmp)
         for j in range(nj):
             log.u_mod[t, i, j] = M * (2.0 * y_tmp[j] - 1.0)
 
@@ -768,7 +806,7 @@ def _forward_models(w, nets, ip, fp, t, log, h_tmp, y_tmp):
         for j in range(nj):
             u = log.u_mod[t, i, j] if ip[IP_COUPLING] == 0 else log.u[t, j]
             log.inputs[k, t, nj + j] = (u / M + 1.0) / 2.0
-        _activate(w, nets, k, t, log, h_tmp, y_tmp)
+        _activate(w, nets, k, t, ip[IP_MEMORY + FWD], log, h_tmp, y_tmp)
         for j in range(nj):
             log.xhat[t, i, j] = y_tmp[j]
 
@@ -831,6 +869,7 @@ def run_epoch(w, g, nets, ip, fp, targets, targets_rad, context, plant, log, lea
     err = np.empty(size)
     d_h = np.empty(size)
     d_prev = np.empty(size)
+    pair = np.empty((2, size))
     log_prior = np.empty(n)
     lik = np.zeros(n)
     ones = np.ones(n)
@@ -854,7 +893,7 @@ def run_epoch(w, g, nets, ip, fp, targets, targets_rad, context, plant, log, lea
             if ip[IP_CONSCIENCE]:  # usage f^i ← f^i + η(λ_t^i − f^i)
                 for i in range(n):
                     w[state + 1 + i] += eta * (log.lam[t, i] - w[state + 1 + i])
-            _learn(w, g, nets, ip, fp, t, targets_rad, log, err, d_h, d_prev, lik)
+            _learn(w, g, nets, ip, fp, t, targets_rad, log, err, d_h, d_prev, lik, pair)
     if learn:
         if ip[IP_BATCH]:  # batch: the summed changes of the epoch, applied once
             _apply(w, g)

@@ -31,7 +31,7 @@ from dance.core.tomlfile import find_line, parse_toml, read_text_file
 from dance.core.typed_toml import FieldError, Meta, Wording, describe, load, meta, toml_fields
 from sim.joints import JOINT_NAMES, joint
 
-from .architecture import COUPLINGS, LEARNING_MODES, RP_INPUTS, VARIANTS, ArchitectureSpec
+from .architecture import COUPLINGS, LEARNING_MODES, NETWORK_KINDS, RP_INPUTS, VARIANTS, ArchitectureSpec
 from .metrics import HypothesisThresholds
 from .networks import parse_shape
 
@@ -88,6 +88,14 @@ def _step_counts(steps: tuple[int, ...]) -> None:
     for k in steps:
         if not 4 <= k <= MAX_MOVEMENT_STEPS:
             raise FieldError(f"must list step counts from 4 to {MAX_MOVEMENT_STEPS}, got {k}")
+
+
+def _network_kinds(kinds: tuple[str, ...]) -> None:
+    for kind in kinds:
+        if kind not in NETWORK_KINDS:
+            raise FieldError(f"has unknown network kind {kind!r}; kinds are: {', '.join(NETWORK_KINDS)}")
+    if len(set(kinds)) != len(kinds):
+        raise FieldError("lists a network kind twice")
 
 
 def _net_shape(text: str) -> None:
@@ -177,6 +185,9 @@ class ArchitectureSection:
     sigma_epochs: float = field(default=1000.0, metadata=meta(gt=0, symbol="τ", rule="must be > 0 epochs"))
     # α, switching probability of the temporal prior (hmm)
     switch_prior: float = field(default=0.1, metadata=meta(ge=0, le=1, symbol="α"))
+    # the network kinds that keep their Elman memory; the others are feedforward (imitation/architecture.py, "Memory")
+    memory: tuple[str, ...] = field(default=NETWORK_KINDS,
+                                    metadata=meta(expected="a list of network kinds", check=_network_kinds))
 
 
 @dataclass(frozen=True)
@@ -504,6 +515,7 @@ def architecture_spec(config: ExperimentConfig, n_contexts: int) -> Architecture
         sigma_start=a.sigma_start,
         sigma_epochs=a.sigma_epochs,
         switch_prior=a.switch_prior,
+        memory=a.memory,
     )
 
 

@@ -15,7 +15,7 @@ import math
 import numpy as np
 from _helpers import sigmoid, unpack_elman, weight_offsets
 
-from imitation.architecture import FWD, INV, RP, VARIANT_SCHEMES, ArchitectureSpec
+from imitation.architecture import FWD, INV, NETWORK_KINDS, RP, VARIANT_SCHEMES, ArchitectureSpec
 from imitation.networks import n_params
 from imitation.targets import Targets
 from sim.robot import Robot
@@ -38,11 +38,15 @@ class _Networks:
         shape = self.shapes[key[1]]
         return unpack_elman(self.w[self.offs[key]:self.offs[key] + n_params(shape)], shape)
 
+    def _memory(self, key) -> bool:
+        return NETWORK_KINDS[key[1]] in self.spec.memory
+
     def run(self, key, x: np.ndarray) -> np.ndarray:
-        """Network ``key`` = (module, kind) on input ``x``; its context is its last hidden state."""
+        """Network ``key`` = (module, kind) on input ``x``; its context is its last hidden state
+        (none for a kind without memory: a feedforward network)."""
         w_in, w_ctx, b_h, w_out, b_o = self._blocks(key)
         xs, hs = self.hist[key]
-        h = sigmoid(w_in @ x + w_ctx @ hs[-1] + b_h)
+        h = sigmoid(w_in @ x + (w_ctx @ hs[-1] if self._memory(key) else 0.0) + b_h)
         xs.append(x.copy())
         hs.append(h)
         return sigmoid(w_out @ h + b_o)
@@ -58,8 +62,10 @@ class _Networks:
         s = t
         for k in range(self.spec.bptt_depth):
             g_in += np.outer(d_h, xs[s])
-            g_ctx += np.outer(d_h, hs[s])
             g_bh += d_h
+            if not self._memory(key):  # feedforward: no context, nothing flows back in time
+                break
+            g_ctx += np.outer(d_h, hs[s])
             if k + 1 == self.spec.bptt_depth or s == 0:
                 break
             d_h = (w_ctx.T @ d_h) * hs[s] * (1 - hs[s])
