@@ -756,8 +756,15 @@ def save_figures(figures: dict, out_dir: str | Path, fmt: str = "png", report: d
 _HYPOTHESES = (
     ("H1", "each module owns movements", "NMI(winner, context)"),
     ("H2", "switches follow the context", "boundary F1"),
-    ("H3", "p reflects the context", "corr(p, λ); spread of p"),
+    ("H3", "p reflects the context", "NMI(argmax p, context); spread of p"),
 )
+#: the first number of H3: NMI(argmax p, c), or corr(p, λ) in the files of runs that tested that
+_H3_KEYS = ("nmi_prior_context", "rp_lambda_corr")
+
+
+def _h3_keys(record: dict) -> tuple[str, str]:
+    first = next((k for k in _H3_KEYS if k in record), _H3_KEYS[0])
+    return first, "rp_context_spread"
 
 
 def _cell(entry: dict | None) -> str:
@@ -766,7 +773,7 @@ def _cell(entry: dict | None) -> str:
         return "-"
     value = entry.get("value")
     if isinstance(value, dict):
-        shown = "; ".join(_num(value.get(k)) for k in ("rp_lambda_corr", "rp_context_spread"))
+        shown = "; ".join(_num(value.get(k)) for k in _h3_keys(value))
     else:
         shown = _num(value)
     return f"{shown}  {'yes' if entry.get('holds') else 'no'}"
@@ -781,7 +788,7 @@ def _threshold(entry: dict | None) -> str:
         return "-"
     th = entry.get("threshold")
     if isinstance(th, dict):
-        return "; ".join(f">= {float(th[k]):.2f}" for k in ("rp_lambda_corr", "rp_context_spread") if k in th)
+        return "; ".join(f">= {float(th[k]):.2f}" for k in _h3_keys(th) if k in th)
     return f">= {float(th):.2f}" if th is not None else "-"
 
 
@@ -823,6 +830,7 @@ def hypothesis_table(summary: Summary | None, evaluation: EvalReport | None = No
         rows.append([f"{key} {meaning}", measure, _threshold(reference.get(key)),
                      *(_cell(s.hypotheses.get(key)) for _, s in sources)])
     rows.append(["   (H1 also)", "purity", "", *(_num(s.purity) for _, s in sources)])
+    rows.append(["   (no test of H3)", "corr(p, λ)", "", *(_num(s.rp_lambda_corr) for _, s in sources)])
     widths = [max(len(r[c]) for r in rows) for c in range(len(rows[0]))]
     lines = ["  ".join(cell.ljust(w) for cell, w in zip(r, widths)).rstrip() for r in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))

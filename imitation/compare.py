@@ -70,8 +70,9 @@ METRICS: tuple[tuple[str, str], ...] = (
     ("nmi_winner_context", "H1: NMI of winner and movement"),
     ("purity", "H1: purity"),
     ("boundary_f1", "H2: winner changes at movement changes (F1, ±tolerance)"),
-    ("rp_lambda_corr", "H3: correlation of p and λ"),
+    ("nmi_prior_context", "H3: NMI of the predictors' favourite (argmax p) and movement"),
     ("rp_context_spread", "H3: spread of p across movements"),
+    ("rp_lambda_corr", "correlation of p and λ (no test of H3: as high when p copies a collapse)"),
     ("transitions", "winner changes in the last epoch (counting the first)"),
     ("tracking_mae_deg", "tracking error, last epoch, feedback on (°)"),
     ("tracking_feedforward_deg", "tracking error, learning off, feedback off (K = 0) (°)"),
@@ -513,14 +514,15 @@ def report_markdown(experiment: str, rows: list[dict], out: Path, seeds: int) ->
         first = by_item[i][0]
         lines += [f"### `{i}`", "", f"variant `{first['variant']}` ({_cell(VARIANT_SCHEMES[first['variant']].summary)})"
                   + (f", settings `{first['settings']}`" if first["settings"] else "") + "", "",
-                  "| seed | context → module | NMI | boundary F1 | p–λ corr | tracking ° | run | figures |",
-                  "|---|---|---|---|---|---|---|---|"]
+                  "| seed | context → module | NMI | boundary F1 | NMI(argmax p) | p–λ corr | tracking ° | run | figures |",
+                  "|---|---|---|---|---|---|---|---|---|"]
         for r in by_item[i]:
             run_dir = out / r["run_dir"]
             links = ", ".join(f"[{f.stem}]({f.relative_to(out).as_posix()})" for f in overview_figures(run_dir)) or "–"
             assignment = str(r.get("context_assignment", "")).replace("; ", ", ").replace(":", " → ")
             lines.append(f"| {r['seed']} | {assignment} | {_num(r.get('nmi_winner_context'))} | "
-                         f"{_num(r.get('boundary_f1'))} | {_num(r.get('rp_lambda_corr'))} | "
+                         f"{_num(r.get('boundary_f1'))} | {_num(r.get('nmi_prior_context'))} | "
+                         f"{_num(r.get('rp_lambda_corr'))} | "
                          f"{_num(r.get('tracking_mae_deg'))} | [{r['run_dir']}]({r['run_dir']}/) | {links} |")
         lines.append("")
     return "\n".join(lines) + "\n"

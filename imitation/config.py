@@ -402,7 +402,7 @@ def _check_nets(a: ArchitectureSection, joints: int, fail) -> None:
 
 
 def _check_hypotheses(h: HypothesisThresholds, fail) -> None:
-    for key in ("h1_nmi", "h2_boundary_f1", "h3_corr", "h3_spread"):
+    for key in ("h1_nmi", "h2_boundary_f1", "h3_nmi", "h3_spread", "h3_corr"):
         if not 0 <= getattr(h, key) <= 1:
             fail(f"hypotheses.{key}", f"must be from 0 to 1, got {getattr(h, key)!r}")
     if not 0 <= h.boundary_tolerance <= 1000:

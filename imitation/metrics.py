@@ -14,9 +14,19 @@ H2 — λ transitions follow context transitions:
     where the context changes, within ±``tolerance`` steps (2 by default); F1 of precision
     (matched / winner changes) and recall (matched / context changes).
 H3 — the predictor reflects the context:
-    ``rp_lambda_corr``: Pearson correlation of p_t^i with λ_t^i over all steps and modules;
-    ``rp_context_spread``: per module, the maximum over movements minus the minimum over
-    movements of its mean p, averaged over modules (0: p ignores the context).
+    ``nmi_prior_context`` = NMI(argmax_i p_t^i, c_t), the normalised mutual information of
+    the predictors' favourite module and the movement (1: each movement has its own
+    favourite; 0: one module is favoured everywhere, the collapse of the 2006 scheme, or
+    the favourite ignores the movement); ``rp_context_spread``: per module, the maximum
+    over movements minus the minimum over movements of its mean p, averaged over modules
+    (0: p ignores the context), so that differences too small to matter do not count.
+    H3 holds when both reach their thresholds. ``rp_lambda_corr``, the Pearson
+    correlation of p_t^i with λ_t^i over all steps and modules, is reported beside them
+    but is no test of H3: a predictor that copies a collapsed λ has it as high (≥ 0.998)
+    as one that follows the movements. Neither is the correlation ratio η² of p over
+    the movements (between-movement variance / total variance): it is blind to scale, so
+    the tiny variations of a collapsed p (s.d. 0.001) give 0.3–0.8 (docs/results.md,
+    "The hypotheses as numbers").
 
 Who carries the skill (``mode_numbers``, one action-generation epoch in a test mode):
     ``tracking_mae_deg`` / ``tracking_max_deg``: mean / largest |θ'_t − θ_{t+1}| over steps and
@@ -41,6 +51,7 @@ __all__ = [
     "hypothesis_metrics",
     "mode_numbers",
     "nmi",
+    "nmi_prior_context",
     "purity",
     "rp_context_spread",
     "rp_lambda_corr",
@@ -53,8 +64,9 @@ class HypothesisThresholds:
 
     h1_nmi: float = 0.8  # H1 holds when nmi_winner_context >= this
     h2_boundary_f1: float = 0.8  # H2 holds when boundary_f1 >= this
-    h3_corr: float = 0.8  # H3 holds when rp_lambda_corr >= this ...
+    h3_nmi: float = 0.8  # H3 holds when nmi_prior_context >= this ...
     h3_spread: float = 0.3  # ... and rp_context_spread >= this
+    h3_corr: float = 0.8  # no test: kept so that the config.toml of runs that tested corr(p, λ) still loads
     boundary_tolerance: int = 2  # steps within which a winner change matches a context change
 
 
@@ -195,6 +207,34 @@ def rp_lambda_corr(p: np.ndarray, lam: np.ndarray) -> float:
     return float(np.corrcoef(x, y)[0, 1])
 
 
+def nmi_prior_context(p: np.ndarray, context) -> float:
+    """NMI of the predictors' favourite module argmax_i p_t^i and the context over the steps.
+
+    Parameters
+    ----------
+    p
+        (steps, modules) priors.
+    context
+        The context per step.
+
+    Returns
+    -------
+    float
+        1 when each context has its own favourite module at all of its steps, 0 when one
+        module is favoured at every step (a collapsed predictor) or the favourite is
+        independent of the context.
+
+    Examples
+    --------
+    >>> context = np.array([0, 0, 1, 1])
+    >>> nmi_prior_context(np.array([[0.9, 0.1], [0.8, 0.2], [0.1, 0.9], [0.3, 0.6]]), context)
+    1.0
+    >>> nmi_prior_context(np.array([[0.99, 0.01]] * 4), context)  # one module favoured everywhere
+    0.0
+    """
+    return nmi(np.asarray(p, dtype=float).argmax(axis=1), context)
+
+
 def rp_context_spread(p: np.ndarray, context) -> float:
     """Per module the max − min over contexts of its mean prior, averaged over modules.
 
@@ -263,9 +303,10 @@ def hypothesis_metrics(
     Returns
     -------
     dict
-        ``nmi_winner_context``, ``purity``, ``boundary_f1``, ``rp_lambda_corr``,
-        ``rp_context_spread``, ``context_assignment`` and ``hypotheses`` (H1, H2, H3:
-        value, threshold, holds) — the fields of ``rundir.EpochHypotheses``.
+        ``nmi_winner_context``, ``purity``, ``boundary_f1``, ``nmi_prior_context``,
+        ``rp_context_spread``, ``rp_lambda_corr``, ``context_assignment`` and
+        ``hypotheses`` (H1, H2, H3: value, threshold, holds) — the fields of
+        ``rundir.EpochHypotheses``.
     """
     lam = np.asarray(lam, dtype=float)
     winner = lam.argmax(axis=1)
@@ -275,20 +316,20 @@ def hypothesis_metrics(
         "nmi_winner_context": nmi(winner, context),
         "purity": purity(winner, context),
         "boundary_f1": boundary_f1(winner, context, thresholds.boundary_tolerance),
+        "nmi_prior_context": nmi_prior_context(p, context),
         "rp_lambda_corr": rp_lambda_corr(p, lam),
         "rp_context_spread": rp_context_spread(p, context),
         "context_assignment": context_assignment(winner, labels),
     }
-    corr = values["rp_lambda_corr"]
+    prior, spread = values["nmi_prior_context"], values["rp_context_spread"]
     values["hypotheses"] = {
         "H1": {"value": values["nmi_winner_context"], "threshold": thresholds.h1_nmi,
                "holds": bool(values["nmi_winner_context"] >= thresholds.h1_nmi)},
         "H2": {"value": values["boundary_f1"], "threshold": thresholds.h2_boundary_f1,
                "holds": bool(values["boundary_f1"] >= thresholds.h2_boundary_f1)},
-        "H3": {"value": {"rp_lambda_corr": corr, "rp_context_spread": values["rp_context_spread"]},
-               "threshold": {"rp_lambda_corr": thresholds.h3_corr, "rp_context_spread": thresholds.h3_spread},
-               "holds": bool(np.isfinite(corr) and corr >= thresholds.h3_corr
-                             and values["rp_context_spread"] >= thresholds.h3_spread)},
+        "H3": {"value": {"nmi_prior_context": prior, "rp_context_spread": spread},
+               "threshold": {"nmi_prior_context": thresholds.h3_nmi, "rp_context_spread": thresholds.h3_spread},
+               "holds": bool(prior >= thresholds.h3_nmi and spread >= thresholds.h3_spread)},
     }
     return values
 

@@ -28,7 +28,7 @@ import types
 import typing
 import zipfile
 from collections.abc import Callable
-from dataclasses import MISSING, asdict, dataclass, fields, is_dataclass
+from dataclasses import MISSING, asdict, dataclass, field, fields, is_dataclass
 from pathlib import Path
 from typing import Any
 
@@ -108,10 +108,12 @@ class EpochHypotheses:
     nmi_winner_context: float | None
     purity: float | None
     boundary_f1: float | None
-    rp_lambda_corr: float | None
+    rp_lambda_corr: float | None  # reported beside H3, no test of it
     rp_context_spread: float | None
     context_assignment: dict[str, int]  # movement label -> the module winning most of its steps
     hypotheses: dict[str, dict[str, Any]]  # H1, H2, H3 -> value, threshold, holds
+    #: H3: NMI of argmax p and the movement; None in a file written without it
+    nmi_prior_context: float | None = field(default=None, kw_only=True)
 
 
 @dataclass(frozen=True)

@@ -112,8 +112,10 @@ def test_analyze_writes_readable_images_and_the_hypothesis_table(run_dir):
     assert f"{summary['nmi_winner_context']:.3f}" in h1
     assert ("yes" if summary["hypotheses"]["H1"]["holds"] else "no") in h1.split()[-1]
     h3 = next(line for line in result.table if line.startswith("H3"))
-    assert f"{summary['rp_lambda_corr']:.3f}; {summary['rp_context_spread']:.3f}" in h3
-    assert ">= 0.80; >= 0.30" in h3 and "H2" in table
+    assert f"{summary['nmi_prior_context']:.3f}; {summary['rp_context_spread']:.3f}" in h3
+    assert ">= 0.80; >= 0.30" in h3 and "H2" in table and "NMI(argmax p, context)" in h3
+    corr = next(line for line in result.table if "corr(p, λ)" in line)
+    assert "no test of H3" in corr and f"{summary['rp_lambda_corr']:.3f}" in corr
 
 
 def test_pdf_figures(run_dir, tmp_path):
@@ -126,8 +128,8 @@ def test_hypothesis_table_marks_what_holds(run_dir):
     entry = {"hypotheses": {
         "H1": {"value": 0.91, "threshold": 0.8, "holds": True},
         "H2": {"value": 0.25, "threshold": 0.8, "holds": False},
-        "H3": {"value": {"rp_lambda_corr": None, "rp_context_spread": 0.01},
-               "threshold": {"rp_lambda_corr": 0.8, "rp_context_spread": 0.3}, "holds": False}},
+        "H3": {"value": {"nmi_prior_context": None, "rp_context_spread": 0.01},
+               "threshold": {"nmi_prior_context": 0.8, "rp_context_spread": 0.3}, "holds": False}},
         "purity": 0.97}
     summary = replace(RunDir(run_dir).read_summary(), epochs=100, **entry)
     evaluation = replace(evaluate(run_dir, rrd=False).report, shuffled=True, **entry)
@@ -137,6 +139,10 @@ def test_hypothesis_table_marks_what_holds(run_dir):
     assert rows["H1"].count("0.910  yes") == 2
     assert rows["H2"].count("0.250  no") == 2
     assert "n/a; 0.010  no" in rows["H3"]
+    older = {"value": {"rp_lambda_corr": 0.998, "rp_context_spread": 0.001},  # a run dir that tested corr(p, λ)
+             "threshold": {"rp_lambda_corr": 0.8, "rp_context_spread": 0.3}, "holds": False}
+    summary = replace(summary, hypotheses={**entry["hypotheses"], "H3": older})
+    assert "0.998; 0.001  no" in next(line for line in hypothesis_table(summary) if line.startswith("H3"))
     assert hypothesis_table(None)[0].startswith("hypotheses: no summary.json")
 
 
@@ -167,7 +173,8 @@ def test_run_writes_eval_json_detail_and_recording(run_dir):
     assert report["epochs"] == 3 and report["epochs_identical"] is True and report["shuffled"] is False
     assert report["movement_order"] == ["left K", "right K"] and report["trained_epochs"] == EPOCHS
     for key in ("tracking_mae_deg", "feedback_ratio_mean", "transitions", "rp_mean", "rp_std", "nmi_winner_context",
-                "purity", "boundary_f1", "rp_lambda_corr", "rp_context_spread", "context_assignment"):
+                "purity", "boundary_f1", "nmi_prior_context", "rp_lambda_corr", "rp_context_spread",
+                "context_assignment"):
         assert key in report, key
     assert set(report["hypotheses"]) == {"H1", "H2", "H3"}
     trained = pq.read_table(run_dir / "epochs" / f"epoch_{EPOCHS - 1:05d}.parquet")

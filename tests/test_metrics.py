@@ -11,6 +11,7 @@ from imitation.metrics import (
     detail_hypotheses,
     hypothesis_metrics,
     nmi,
+    nmi_prior_context,
     purity,
     rp_context_spread,
     rp_lambda_corr,
@@ -65,6 +66,28 @@ def test_predictor_numbers():
     p_stuck = np.full_like(lam, 0.97)  # the thesis' finding: high everywhere
     assert np.isnan(rp_lambda_corr(p_stuck, lam))
     assert rp_context_spread(p_stuck, CONTEXT) == 0.0
+    assert nmi_prior_context(p_follows, CONTEXT) == pytest.approx(1.0)
+
+
+def test_h3_tells_a_collapsed_predictor_from_one_that_follows_the_context():
+    """corr(p, λ) is as high for a p that copies a collapsed λ as for a split one; NMI(argmax p, c) is not."""
+    rng = np.random.default_rng(1)
+    split = np.eye(4)[CONTEXT] * 0.96 + 0.01
+    collapsed = np.tile([0.97, 0.01, 0.01, 0.01], (CONTEXT.size, 1))
+    collapsed[:, 0] += 0.001 * CONTEXT  # tiny context-locked variations of the favourite
+    collapsed[:, 1:] += 0.0005 * rng.random((CONTEXT.size, 3))
+    for p in (split, collapsed):
+        assert rp_lambda_corr(p, p) == pytest.approx(1.0)  # p = λ: corr cannot tell them apart
+    assert nmi_prior_context(split, CONTEXT) == pytest.approx(1.0)
+    assert nmi_prior_context(collapsed, CONTEXT) == 0.0
+    held = [hypothesis_metrics(p, p, CONTEXT)["hypotheses"]["H3"] for p in (split, collapsed)]
+    assert [h["holds"] for h in held] == [True, False]
+    assert held[0]["value"] == {"nmi_prior_context": pytest.approx(1.0), "rp_context_spread": pytest.approx(0.96)}
+    assert held[0]["threshold"] == {"nmi_prior_context": 0.8, "rp_context_spread": 0.3}
+    # a favourite that follows the context by differences too small to matter fails the spread
+    faint = 0.25 + 1e-4 * np.eye(4)[CONTEXT]
+    out = hypothesis_metrics(faint, faint, CONTEXT)
+    assert out["nmi_prior_context"] == pytest.approx(1.0) and out["hypotheses"]["H3"]["holds"] is False
 
 
 def test_hypotheses_hold_or_not_by_the_thresholds():
@@ -72,9 +95,9 @@ def test_hypotheses_hold_or_not_by_the_thresholds():
     out = hypothesis_metrics(lam, lam, CONTEXT, np.array(list("YMCA"))[CONTEXT])
     assert out["context_assignment"] == {"Y": 0, "M": 1, "C": 2, "A": 3}
     assert all(out["hypotheses"][h]["holds"] for h in ("H1", "H2", "H3"))
-    strict = HypothesisThresholds(h3_spread=0.95)
-    out = hypothesis_metrics(lam, lam, CONTEXT, thresholds=strict)
-    assert out["hypotheses"]["H3"]["holds"] is False and out["hypotheses"]["H1"]["holds"] is True
+    for strict in (HypothesisThresholds(h3_spread=0.95), HypothesisThresholds(h3_nmi=1.01)):
+        out = hypothesis_metrics(lam, lam, CONTEXT, thresholds=strict)
+        assert out["hypotheses"]["H3"]["holds"] is False and out["hypotheses"]["H1"]["holds"] is True
 
 
 def test_context_assignment_majority_and_detail_table():
