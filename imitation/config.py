@@ -35,7 +35,7 @@ from dance.core.typed_toml import FieldError, Meta, Wording, describe, load, met
 from sim.joints import JOINT_NAMES, joint
 from sim.robot import RobotConfig
 
-from .architecture import COUPLINGS, LEARNING_MODES, RP_INPUTS, VARIANTS, ArchitectureSpec
+from .architecture import COUPLINGS, LEARNING_MODES, NETWORK_KINDS, RP_INPUTS, VARIANTS, ArchitectureSpec
 from .metrics import HypothesisThresholds
 from .networks import parse_shape
 
@@ -99,6 +99,14 @@ def _step_counts(steps: tuple[int, ...]) -> None:
     for k in steps:
         if not 4 <= k <= MAX_MOVEMENT_STEPS:
             raise FieldError(f"must list step counts from 4 to {MAX_MOVEMENT_STEPS}, got {k}")
+
+
+def _network_kinds(kinds: tuple[str, ...]) -> None:
+    for kind in kinds:
+        if kind not in NETWORK_KINDS:
+            raise FieldError(f"has unknown network kind {kind!r}; kinds are: {', '.join(NETWORK_KINDS)}")
+    if len(set(kinds)) != len(kinds):
+        raise FieldError("lists a network kind twice")
 
 
 def _net_shape(text: str) -> None:
@@ -235,6 +243,9 @@ class ArchitectureSection:
     sigma_epochs: float = field(default=1000.0, metadata=meta(gt=0, symbol="τ", rule="must be > 0 epochs"))
     # α, switching probability of the temporal prior (hmm)
     switch_prior: float = field(default=0.1, metadata=meta(ge=0, le=1, symbol="α"))
+    # the network kinds that keep their Elman memory; the others are feedforward (imitation/architecture.py, "Memory")
+    memory: tuple[str, ...] = field(default=NETWORK_KINDS,
+                                    metadata=meta(expected="a list of network kinds", check=_network_kinds))
 
 
 @dataclass(frozen=True)
@@ -464,7 +475,7 @@ def _check_run(r: RunSection, fail) -> None:
 
 
 def _check_hypotheses(h: HypothesisThresholds, fail) -> None:
-    for key in ("h1_nmi", "h2_boundary_f1", "h3_corr", "h3_spread"):
+    for key in ("h1_nmi", "h2_boundary_f1", "h3_nmi", "h3_spread", "h3_corr"):
         if not 0 <= getattr(h, key) <= 1:
             fail(f"hypotheses.{key}", f"must be from 0 to 1, got {getattr(h, key)!r}")
     if not 0 <= h.boundary_tolerance <= 1000:
@@ -624,6 +635,7 @@ def architecture_spec(config: ExperimentConfig, targets: Targets) -> Architectur
         sigma_start=a.sigma_start,
         sigma_epochs=a.sigma_epochs,
         switch_prior=a.switch_prior,
+        memory=a.memory,
     )
 
 
