@@ -14,7 +14,7 @@ from dance.core.errors import InputError
 from imitation.architecture import FWD, INV, NETWORK_KINDS, RP, ArchitectureSpec, Imitator
 from imitation.config import architecture_spec, load_config
 from imitation.networks import NetShape, elman_forward, n_params
-from imitation.targets import Targets
+from imitation.targets import Targets, load_targets
 from sim.robot import Robot
 
 REPO = Path(__file__).resolve().parents[1]
@@ -106,10 +106,10 @@ def test_memory_is_read_from_the_config_and_set():
     assert load_config("ks").architecture.memory == NETWORK_KINDS
     assert load_config("ks-thesis").architecture.memory == NETWORK_KINDS
     config = load_config("ks", ['architecture.memory=["forward", "inverse"]'])
-    assert architecture_spec(config, 2).memory == ("forward", "inverse")
+    assert architecture_spec(config, load_targets(config)).memory == ("forward", "inverse")
     assert load_config("ks", ["architecture.memory=inverse,rp"]).architecture.memory == ("inverse", "rp")
     assert load_config("ks", ["architecture.memory=[]"]).architecture.memory == ()
-    spec = architecture_spec(load_config("ks", ["architecture.memory=[]"]), 2)
+    spec = architecture_spec(load_config("ks", ["architecture.memory=[]"]), load_targets(load_config("ks")))
     with pytest.raises(ValueError, match="unknown network kinds"):
         replace(spec, memory=("brain",)).iparams()
 
