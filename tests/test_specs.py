@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import math
 
-import ezc3d
 import numpy as np
 import pytest
 from _helpers import joint_chain as _chain
@@ -292,25 +291,8 @@ def test_tennis_serve_plugin_gait_angles_are_plausible(shared_data):
         assert got[f"{s}_shoulder_x"].max() > 0 and got[f"{s}_knee_x"].max() > 40 and got[f"{s}_elbow_x"].max() > 90
 
 
-def _read_merged(path) -> MarkerTable:
-    """A C3D read with ezc3d, repeated labels merged (fragments of one marker: the first
-    one recorded at a frame wins), (0, 0, 0) and negative residuals missing."""
-    c = ezc3d.c3d(str(path))
-    labels = c["parameters"]["POINT"]["LABELS"]["value"]
-    pts = c["data"]["points"][:3].transpose(2, 1, 0).copy()
-    pts[c["data"]["meta_points"]["residuals"][0].T < 0] = np.nan
-    pts[(pts == 0).all(axis=2)] = np.nan
-    names = list(dict.fromkeys(labels))
-    pos = np.full((pts.shape[0], len(names), 3), np.nan)
-    for i, label in enumerate(labels):
-        k = names.index(label)
-        free = np.isfinite(pts[:, i, 0]) & np.isnan(pos[:, k, 0])
-        pos[free, k] = pts[free, i]
-    return MarkerTable(pos, names, float(c["header"]["points"]["frame_rate"]))
-
-
 def test_qualisys_french_upper_body_capture_fits_plugin_gait_upper_through_aliases(shared_data):
-    table = _read_merged(shared_data / "duplicate_labels.c3d")
+    table = read_c3d(shared_data / "duplicate_labels.c3d")  # repeated labels merged by the reader
     got = _check_plausible(table, "plugin-gait-upper")
     assert all(len(v) > 50 for j, v in got.items() if not j.endswith("_z")), {j: len(v) for j, v in got.items()}
 
