@@ -144,7 +144,11 @@ def test_max_gap_edges_and_fragments_on_synthetic():
     # the fragment: neither filled nor reported
     assert "New 0007" not in {g.marker for g in gaps}
     assert np.isnan(out.positions[:800, 6]).all()
-    assert by[("R_WRI", 411)].to_dict() == {"marker": "R_WRI", "start_frame": 411, "n_frames": 300, "method": "unfilled"}
+    assert by[("R_WRI", 411)].to_dict() == {"marker": "R_WRI", "start_frame": 411, "n_frames": 300, "method": "unfilled",
+                                            "fill": "", "expected_mm": None}
+    filled = by[("R_ELB", 111)]  # what filled it, and how well that measured on gaps cut into the marker's own data
+    assert filled.fill in ("linear", "quintic", "cubic", "donor", "room") or "+" in filled.fill
+    assert filled.expected_mm is not None and 0 < filled.expected_mm < 10
 
 
 def test_fixed_rule_splits_by_length():

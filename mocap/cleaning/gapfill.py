@@ -4,7 +4,11 @@ Gaps up to ``max_gap`` seconds are filled by one of several methods, chosen per 
 measurement on the recording itself*: gaps of the same lengths are cut into the marker's
 own data (two next to each real gap, more elsewhere until ``MIN_SIMILAR`` of similar
 length), filled every way, and the method with the lowest median error on gaps of similar
-length (×/÷ 2) fills the real one. With ``spline_max`` given, a fixed rule instead
+length (×/÷ 2) fills the real one. A validation gap sees the other markers as the real
+gap it stands for does: a marker missing with the target there (two markers behind one
+arm) is missing in the validation too, so a donor fill is measured with the inputs it
+will have. Each gap's record names the fill used and its measured error
+(``GapRecord.fill``, ``expected_mm``). With ``spline_max`` given, a fixed rule instead
 (polynomial up to that length, donors beyond). Measured: no fixed threshold suits every
 recording — on the 14-marker YMCA set at 200 Hz a fill in time wins up to 200 ms, on the
 39-marker tennis serve at 50 Hz the donors win from 2 frames on.
@@ -22,9 +26,10 @@ recording — on the 14-marker YMCA set at 200 Hz a fill in time wins up to 200 
   just drop out of the regression; the ridge strength is chosen by the validation.
   A gap whose donors are missing is tried with the most rigid markers seen there. The
   same regression on the room coordinates (no donor frame) is one more candidate (for
-  gaps the others are expected to fill worse than ``ROOM_MIN_ERROR_MM``). A
-  donor fill is blended with the best fill in time by the weight that fits the
-  validation gaps best (``_blend_weight``).
+  gaps the others are expected to fill worse than ``ROOM_MIN_ERROR_MM``). Where a
+  donor fill wins, its blend with the best fill in time (the weight that fits the
+  validation gaps best) is one more candidate, measured leaving each validation gap out
+  of its own weight (``_blend_stats``).
 
 All meet the measured samples at both ends: the prediction's offsets from the sample
 before and the sample after the gap are blended linearly across it (in the donor frame
@@ -48,7 +53,7 @@ import os
 import re
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.interpolate import CubicSpline
@@ -94,13 +99,23 @@ class GapRecord:
     n_frames
         The gap's length in frames.
     method
-        ``"spline"``, ``"donor"`` or ``"unfilled"``.
+        ``"spline"`` (a fill in time alone), ``"donor"`` (a fill from the other markers,
+        alone or blended with one in time) or ``"unfilled"``.
+    fill
+        The candidate that filled it: ``linear``, ``quintic`` or ``cubic`` (in time),
+        ``donor`` (the local-frame regression), ``room`` (the room-frame one), or a blend
+        such as ``donor+cubic``; ``""`` where unfilled.
+    expected_mm
+        Its mean 3D error on the validation gaps of similar length (the median over
+        them), mm; None where nothing was measured (a fixed rule chose, or unfilled).
     """
 
     marker: str
     start_frame: int
     n_frames: int
     method: str
+    fill: str = ""
+    expected_mm: float | None = None
 
     def to_dict(self) -> dict:
         """The record as a JSON-ready dict (the field names as keys).
@@ -110,9 +125,10 @@ class GapRecord:
         Returns
         -------
         dict
-            ``marker``, ``start_frame``, ``n_frames``, ``method``.
+            ``marker``, ``start_frame``, ``n_frames``, ``method``, ``fill``, ``expected_mm``.
         """
-        return {"marker": self.marker, "start_frame": self.start_frame, "n_frames": self.n_frames, "method": self.method}
+        return {"marker": self.marker, "start_frame": self.start_frame, "n_frames": self.n_frames, "method": self.method,
+                "fill": self.fill, "expected_mm": self.expected_mm}
 
 
 # ----------------------------------------------------------------------------- geometry
@@ -288,6 +304,7 @@ def _powers(u: np.ndarray, d: int) -> np.ndarray:
 #: The fills in time, each measured on the validation gaps: linear, the least-squares
 #: polynomial, the interpolating cubic spline. Each: (x, present, a, b, context) -> fill.
 TIME_FILLS = (_linear_fill, _polynomial_fill, _cubic_fill)
+TIME_NAMES = ("linear", "quintic", "cubic")  # their names in the gap records
 
 
 # ----------------------------------------------------------------------------- donors
@@ -473,8 +490,10 @@ def _donor_sets(n: int, runs_of: _Gaps, m: int, a: np.ndarray, b: np.ndarray,
 
 
 # ----------------------------------------------------------------------------- validation
-def _validation_gaps(present_t: np.ndarray, a: np.ndarray, b: np.ndarray, context: int) -> tuple[np.ndarray, np.ndarray]:
-    """Artificial gaps for measuring the methods on this marker: [va, vb) in present data.
+def _validation_gaps(present_t: np.ndarray, a: np.ndarray, b: np.ndarray,
+                     context: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Artificial gaps for measuring the methods on this marker: [va, vb) in present data,
+    and the real gap (index into [a, b)) each was cut for.
 
     For up to ``MAX_VALIDATION // 2`` of the marker's interior gaps (evenly chosen), a gap
     of the same length is placed just before it and just after, where the marker and
@@ -490,20 +509,22 @@ def _validation_gaps(present_t: np.ndarray, a: np.ndarray, b: np.ndarray, contex
     free = present_t.copy()
     va: list[int] = []
     vb: list[int] = []
+    owner: list[int] = []
 
-    def take(start: int, L: int) -> bool:
+    def take(start: int, L: int, g: int) -> bool:
         lo, hi = start - context, start + L + context
         if lo < 0 or hi > n or not free[lo:hi].all():
             return False
         free[lo:hi] = False
         va.append(start)
         vb.append(start + L)
+        owner.append(g)
         return True
 
     for g in pick:
         L = int(lengths[g])
-        take(int(a[g]) - context - 1 - L, L)
-        take(int(b[g]) + context + 1, L)
+        take(int(a[g]) - context - 1 - L, L, g)
+        take(int(b[g]) + context + 1, L, g)
     for g in pick:
         L = int(lengths[g])
         have = sum(L / 2 <= e - s <= 2 * L for s, e in zip(va, vb))
@@ -513,9 +534,9 @@ def _validation_gaps(present_t: np.ndarray, a: np.ndarray, b: np.ndarray, contex
         for start in spots[np.argsort(np.abs(spots - a[g]), kind="stable")]:
             if have >= MIN_SIMILAR or len(va) >= 2 * MAX_VALIDATION:
                 break
-            have += take(int(start), L)
+            have += take(int(start), L, g)
     order = np.argsort(va)
-    return np.array(va, np.int64)[order], np.array(vb, np.int64)[order]
+    return np.array(va, np.int64)[order], np.array(vb, np.int64)[order], np.array(owner, np.int64)[order]
 
 
 def _per_gap_mean(err: np.ndarray, gid: np.ndarray, n: int) -> np.ndarray:
@@ -608,13 +629,17 @@ def fill_gaps(
         a, b = runs_of[m]
         lengths = b - a
         method = np.full(len(a), "unfilled", dtype=object)
+        fill = np.full(len(a), "", dtype=object)
+        expected = np.full(len(a), np.nan)
         if seen[m].any():
             fillable = lengths <= max_frames
-            method[fillable] = _fill_marker(
+            method[fillable], fill[fillable], expected[fillable] = _fill_marker(
                 positions, status, src, seen, runs_of, m, a[fillable], b[fillable], named, dist,
                 context, freq, spline_max,
             )
-        return [GapRecord(table.names[m], int(table.first_frame + s), int(L), str(k)) for s, L, k in zip(a, lengths, method)]
+        mm = [round(float(e), 2) if e == e else None for e in expected]
+        return [GapRecord(table.names[m], int(table.first_frame + s), int(L), str(k), str(f), e)
+                for s, L, k, f, e in zip(a, lengths, method, fill, mm)]
 
     records = [r for marker_records in _for_each_marker(fill_one, todo, table.n_frames) for r in marker_records]
     return table.replace(positions=positions, status=status), records
@@ -638,12 +663,15 @@ def _fill_marker(
     positions: np.ndarray, status: np.ndarray, src: np.ndarray, seen: np.ndarray,
     runs_of: _Gaps, m: int, a: np.ndarray, b: np.ndarray, named: list[int], dist: Distances,
     context: int, freq: float, spline_max: float | None,
-) -> np.ndarray:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Fill gaps [a, b) of marker m (all ≤ max_gap) into ``positions``/``status``.
 
     Per gap, the candidate (each of ``TIME_FILLS``, the donor sets, the room-frame
-    regression) with the lowest error on the validation gaps of similar length. Returns
-    each gap's method. Uses only the samples present in the input (``seen``), so
+    regression) with the lowest error on the validation gaps of similar length; a donor
+    fill so chosen is blended with the best fill in time where the blend measured better
+    still (``_blend_stats``). Returns each gap's method (``spline``, ``donor``,
+    ``unfilled``), its fill (``_fill_names``) and its expected error (mm; NaN where not
+    measured). Uses only the samples present in the input (``seen``), so
     markers filled earlier never serve as donors for later ones, even when ``positions``
     is ``src`` itself (``copy=False``).
     """
@@ -651,97 +679,150 @@ def _fill_marker(
     lengths = (b - a).astype(np.float64)
     interior = (a > 0) & (b < n)
     if spline_max is None:
-        val = _Validation.cut(src, seen[m], m, a[interior], b[interior], context)
+        val = _Validation.cut(src, seen, m, a[interior], b[interior], context)
     else:
-        val = _Validation.none(seen[m])
+        val = _Validation.none(seen, m)
     rule_short = lengths <= (spline_max if spline_max is not None else DEFAULT_SPLINE_MAX) * freq
-    # the fills in time: their errors on gaps like these; the best one per gap
-    err_s = np.where(interior, np.inf, np.nan)
-    in_time = np.ones(len(a), np.int64)  # which of TIME_FILLS (unmeasured: the polynomial)
-    time_val: list[np.ndarray] = []  # each one's fill of the validation gaps
-    if val.measured:
-        time_val = [fill(src[:, m], val.present, val.va, val.vb, context) for fill in TIME_FILLS]
-        err_t = np.stack([_similar_length_error(val.errors(f), val.vb - val.va, lengths) for f in time_val])
-        in_time = np.argmin(err_t, axis=0)
-        err_s = np.where(interior, err_t.min(axis=0), np.nan)
-    donor = _donor_fills(src, seen, runs_of, m, a, b, named, dist, val, interior, err_s, rule_short)
-    if val.measured and (np.fmin(err_s, donor.err) > ROOM_MIN_ERROR_MM).any():  # the room-frame regression where it beats both
-        _room_fill(src, seen, m, a, b, named, dist, val, np.fmin(err_s, donor.err), donor)
+    in_time = _InTime.measure(src[:, m], val, lengths, interior, context)
+    donor = _donor_fills(src, seen, runs_of, m, a, b, named, dist, val, in_time, interior, rule_short)
+    if val.measured and (donor.best_err(in_time.err) > ROOM_MIN_ERROR_MM).any():  # the room-frame regression where it beats them
+        _room_fill(src, seen, m, a, b, named, dist, val, in_time, interior, donor)
 
-    # per gap, the method with the lower expected error (or the rule); none: unfilled
+    # per gap, the candidate with the lowest expected error (or the rule), then the blend; none: unfilled
     if val.measured:
-        use_s = interior & (~donor.ok | (err_s <= donor.err))
+        use_s = interior & (in_time.err <= donor.err)
+        blend = donor.ok & ~use_s & (donor.blend_err < donor.err)
     else:
         use_s = interior & (~donor.ok | rule_short)
+        blend = np.zeros(len(a), bool)
     use_d = donor.ok & ~use_s
-    filled = use_s | use_d
-    methods = np.where(use_s, "spline", np.where(use_d, "donor", "unfilled")).astype(object)
     frames, gid = _gap_layout(a, b)
     value = donor.fill
-    blend = use_d & interior & val.measured
+    weight = np.where(blend, donor.blend_w, 1.0)  # the fill in time's: 1 alone, the stacking weight in a blend
     for k, fill in enumerate(TIME_FILLS):
-        pick = (use_s | blend) & (in_time == k)
+        pick = (use_s | blend) & (in_time.best == k)
         if pick.any():
-            t_fill = fill(src[:, m], seen[m], a[pick], b[pick], context)
-            w = np.ones(len(a))  # the time fill's weight: 1 alone, the stacking weight in a blend
-            if blend.any():
-                w[pick & blend] = _blend_weight(val, time_val[k], donor, np.flatnonzero(pick & blend), lengths[pick & blend])
             rows = pick[gid]
-            wf = w[gid[rows], None]
-            value[rows] = wf * t_fill + (1 - wf) * np.nan_to_num(value[rows])
-    rows = filled[gid]
+            wf = weight[gid[rows], None]
+            value[rows] = wf * fill(src[:, m], seen[m], a[pick], b[pick], context) + (1 - wf) * np.nan_to_num(value[rows])
+    rows = (use_s | use_d)[gid]
     positions[frames[rows], m] = value[rows]
-    status[frames[rows], m] = np.where(methods[gid][rows] == "spline", Status.SPLINE, Status.DONOR)
-    return methods
+    status[frames[rows], m] = np.where(use_s[gid][rows], Status.SPLINE, Status.DONOR)
+    methods = np.where(use_s, "spline", np.where(use_d, "donor", "unfilled")).astype(object)
+    expected = np.where(use_s, in_time.err, np.where(blend, donor.blend_err, np.where(use_d, donor.err, np.nan)))
+    return methods, _fill_names(use_s, use_d, blend, in_time.best, donor), np.where(np.isfinite(expected), expected, np.nan)
 
 
-def _blend_weight(val: _Validation, time_v: np.ndarray, donor: _DonorFills, gaps: np.ndarray,
-                  lengths: np.ndarray) -> np.ndarray:
-    """Weight of the fill in time in a donor gap's blend ``w·time + (1 - w)·donor``, per gap.
+def _fill_names(use_s: np.ndarray, use_d: np.ndarray, blend: np.ndarray, best_time: np.ndarray,
+                donor: _DonorFills) -> np.ndarray:
+    """Each gap's fill by name: one of ``TIME_NAMES``, ``donor`` (the local-frame
+    regression), ``room`` (the room-frame one), a blend as ``donor+cubic``; "" unfilled."""
+    time_name = np.array(TIME_NAMES, dtype=object)[best_time]
+    donor_name = np.array([*donor.kinds, ""], dtype=object)[donor.source]
+    return np.where(use_s, time_name, np.where(blend, donor_name + "+" + time_name, np.where(use_d, donor_name, "")))
 
-    The least-squares weight on the validation gaps of similar length (stacking, Breiman
-    1996: the two err in largely independent ways), clipped to [0, 1]; 0 where the donor
-    model filled no validation gap. One number fitted to tens of samples, so it hardly
-    overfits; the donor choice already said the donor fill is the better one alone.
+
+@dataclass
+class _InTime:
+    """The fills in time of one marker's gaps, as measured on its validation gaps."""
+
+    val_fills: list[np.ndarray]  # each of TIME_FILLS' fill of the validation gaps
+    best: np.ndarray  # (G,) which of TIME_FILLS each gap gets (unmeasured: the polynomial)
+    err: np.ndarray  # (G,) its expected error (NaN at an edge, inf where unmeasured)
+
+    @classmethod
+    def measure(cls, x: np.ndarray, val: _Validation, lengths: np.ndarray, interior: np.ndarray,
+                context: int) -> _InTime:
+        if not val.measured:
+            return cls([], np.ones(len(lengths), np.int64), np.where(interior, np.inf, np.nan))
+        fills = [fill(x, val.present, val.va, val.vb, context) for fill in TIME_FILLS]
+        err = np.stack([_similar_length_error(val.errors(f), val.vb - val.va, lengths) for f in fills])
+        return cls(fills, np.argmin(err, axis=0), np.where(interior, err.min(axis=0), np.nan))
+
+
+def _measure_donor(model: _DonorModel, src: np.ndarray, val: _Validation, in_time: _InTime,
+                   lengths: np.ndarray, interior: np.ndarray) -> _Measured:
+    """A donor model on the validation gaps: its best ridge strength, and per gap its
+    expected error alone and blended with the gap's fill in time (``_blend_stats``)."""
+    G = len(lengths)
+    none = _Measured(RIDGE_DEFAULT, np.full(G, np.inf), np.zeros(G), np.full(G, np.inf))
+    if not val.measured:
+        return none
+    vd, vok = val.donor_fills(model, src)
+    if not vok.any():
+        return none
+    e_d = np.stack([val.errors(d) for d in vd])[:, vok]
+    best = int(np.argmin(np.median(e_d, axis=1)))
+    err = _similar_length_error(e_d[best], (val.vb - val.va)[vok], lengths)
+    blend_w, blend_err = _blend_stats(val, vd[best], in_time, lengths, interior)
+    return _Measured(RIDGE[best], err, blend_w, blend_err)
+
+
+@dataclass
+class _Measured:
+    """What the validation said of one donor model (``_measure_donor``)."""
+
+    alpha: float  # the ridge strength
+    err: np.ndarray  # (G,) expected error alone (inf: unknown)
+    blend_w: np.ndarray  # (G,) the fill in time's weight in the blend
+    blend_err: np.ndarray  # (G,) the blend's expected error (inf: unknown)
+
+
+def _blend_stats(val: _Validation, donor_v: np.ndarray, in_time: _InTime, lengths: np.ndarray,
+                 interior: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The blend ``w·time + (1 - w)·donor`` of a donor fill with each gap's fill in time:
+    its weight and its expected error, per gap.
+
+    The weight is the least-squares one on the validation gaps of similar length
+    (stacking, Breiman 1996: the two err in largely independent ways), clipped to [0, 1].
+    The expected error is measured as honestly as the others': each validation gap's
+    error with the weight fitted to the other ones (leave one out), then the median. Only
+    interior gaps blend (a fill in time needs both sides); 0 and inf elsewhere.
     """
-    w = np.zeros(len(gaps))
-    close = _similar_length(val.vb - val.va, lengths)
-    for src_id in np.unique(donor.source[gaps]):
-        rows = np.flatnonzero(donor.source[gaps] == src_id)
-        d_v = donor.val_fills[src_id]
-        diff = d_v - time_v
-        resid = d_v - val.truth
-        ok = np.isfinite(diff).all(axis=1)
-        num = np.bincount(val.gid[ok], weights=np.einsum("fd,fd->f", resid[ok], diff[ok]), minlength=len(val.va))
-        den = np.bincount(val.gid[ok], weights=np.einsum("fd,fd->f", diff[ok], diff[ok]), minlength=len(val.va))
-        c = close[rows]
-        w[rows] = np.clip((c @ num) / np.maximum(c @ den, 1e-12), 0.0, 1.0)
-    return w
+    G, V = len(lengths), len(val.va)
+    w, err = np.zeros(G), np.full(G, np.inf)
+    gaps = np.flatnonzero(interior)
+    if not len(gaps):
+        return w, err
+    close = _similar_length(val.vb - val.va, lengths[gaps])
+    ok = np.isfinite(donor_v).all(axis=1)
+    resid = donor_v - val.truth
+    for k in np.unique(in_time.best[gaps]):
+        diff = donor_v - in_time.val_fills[k]
+        num = np.bincount(val.gid[ok], weights=np.einsum("fd,fd->f", resid[ok], diff[ok]), minlength=V)
+        den = np.bincount(val.gid[ok], weights=np.einsum("fd,fd->f", diff[ok], diff[ok]), minlength=V)
+        sel = np.flatnonzero(in_time.best[gaps] == k)
+        rows, inverse = np.unique(close[sel], axis=0, return_inverse=True)
+        for u, row in enumerate(rows):
+            g = gaps[sel[inverse.ravel() == u]]
+            total_num, total_den = row @ num, row @ den
+            w[g] = np.clip(total_num / max(total_den, 1e-12), 0.0, 1.0)
+            w_loo = np.clip((total_num - num) / np.maximum(total_den - den, 1e-12), 0.0, 1.0)
+            e = val.errors(donor_v - w_loo[val.gid, None] * diff)[row]
+            e = e[np.isfinite(e)]
+            err[g] = np.median(e) if len(e) else np.inf
+    return w, err
 
 
 def _room_fill(
     src: np.ndarray, seen: np.ndarray, m: int, a: np.ndarray, b: np.ndarray, named: list[int],
-    dist: Distances, val: _Validation, err_best: np.ndarray, donor: _DonorFills,
+    dist: Distances, val: _Validation, in_time: _InTime, interior: np.ndarray, donor: _DonorFills,
 ) -> None:
-    """The donor regression in the room's frame, into ``donor`` for the gaps where it
-    measured better than ``err_best`` (the best other method's expected error).
+    """The donor regression in the room's frame, into ``donor`` for the gaps where it alone
+    measured better than the fill in time and the local-frame donor fill alone.
 
-    Tried only where some gap's ``err_best`` is above ``ROOM_MIN_ERROR_MM``: below that
-    there is little left to gain, and the model's fit and validation cost about a quarter of
-    the filling time of a long recording of short gaps.
+    Tried only for gaps whose best candidate so far (a blend included) is expected above
+    ``ROOM_MIN_ERROR_MM``:
+    below that there is little left to gain, and the model's fit and validation cost about
+    a quarter of the filling time of a long recording of short gaps.
     """
     model = _fit_donor_model(src, val.present, seen, m, named, dist, rigid=False)
     if model is None:
         return
-    vd, vok = _donor_fill(model, src, val.va, val.vb, RIDGE)
-    if not vok.any():
-        return
-    e_r = np.stack([val.errors(d) for d in vd])[:, vok]
-    best = int(np.argmin(np.median(e_r, axis=1)))
-    err = _similar_length_error(e_r[best], (val.vb - val.va)[vok], (b - a).astype(np.float64))
-    g = np.flatnonzero((err < err_best) & (err_best > ROOM_MIN_ERROR_MM))
+    measured = _measure_donor(model, src, val, in_time, (b - a).astype(np.float64), interior)
+    g = np.flatnonzero((measured.err < np.fmin(in_time.err, donor.err)) & (donor.best_err(in_time.err) > ROOM_MIN_ERROR_MM))
     if len(g):
-        donor.add(model, src, a, b, g, RIDGE[best], err, vd[best])
+        donor.add(model, src, a, b, g, measured)
 
 
 @dataclass
@@ -751,25 +832,33 @@ class _DonorFills:
     fill: np.ndarray  # (F, 3), NaN where none
     ok: np.ndarray  # (G,) whether the gap has one
     err: np.ndarray  # (G,) its expected error (inf: unknown)
-    source: np.ndarray  # (G,) which model filled it (index into val_fills; -1: none)
-    val_fills: list[np.ndarray]  # each model's fill of the validation gaps (NaN where none)
+    blend_w: np.ndarray  # (G,) the fill in time's weight if blended
+    blend_err: np.ndarray  # (G,) the blend's expected error (inf: unknown)
+    source: np.ndarray  # (G,) which model filled it (index into kinds; -1: none)
+    kinds: list[str]  # each model's kind: "donor" (local frame) or "room"
 
     @classmethod
     def empty(cls, a: np.ndarray, b: np.ndarray) -> _DonorFills:
-        n_frames = int((b - a).sum())
-        return cls(np.full((n_frames, 3), np.nan), np.zeros(len(a), bool), np.full(len(a), np.inf),
-                   np.full(len(a), -1), [])
+        n_frames, G = int((b - a).sum()), len(a)
+        return cls(np.full((n_frames, 3), np.nan), np.zeros(G, bool), np.full(G, np.inf), np.zeros(G),
+                   np.full(G, np.inf), np.full(G, -1), [])
+
+    def best_err(self, err_s: np.ndarray) -> np.ndarray:
+        """Per gap, the lowest expected error of the donor fill, its blend and ``err_s``."""
+        return np.fmin(np.fmin(err_s, self.err), self.blend_err)
 
     def add(self, model: _DonorModel, src: np.ndarray, a: np.ndarray, b: np.ndarray, g: np.ndarray,
-            alpha: float, err: np.ndarray, val_fill: np.ndarray | None) -> np.ndarray:
+            measured: _Measured) -> np.ndarray:
         """Fill gaps ``g`` (of [a, b)) by ``model``; returns the ones it could fill."""
-        fill, ok = _donor_fill(model, src, a[g], b[g], (alpha,))
+        fill, ok = _donor_fill(model, src, a[g], b[g], (measured.alpha,))
         g, fill = g[ok], fill[0][ok[_gap_layout(a[g], b[g])[1]]]
         self.fill[np.isin(_gap_layout(a, b)[1], g)] = fill
         self.ok[g] = True
-        self.err[g] = err[g]
-        self.source[g] = len(self.val_fills)
-        self.val_fills.append(val_fill if val_fill is not None else np.zeros((0, 3)))
+        self.err[g] = measured.err[g]
+        self.blend_w[g] = measured.blend_w[g]
+        self.blend_err[g] = measured.blend_err[g]
+        self.source[g] = len(self.kinds)
+        self.kinds.append("donor" if model.rigid else "room")
         return g
 
 
@@ -782,24 +871,32 @@ class _Validation:
     gid: np.ndarray  # the validation gap of each frame of their gap layout
     truth: np.ndarray  # the marker's measured samples there (F, 3)
     present: np.ndarray  # (frames,) the marker's presence with the artificial gaps cut out
+    seen: np.ndarray  # (markers, frames) the other markers' presence as the donor fills see it there
 
     @classmethod
-    def cut(cls, src: np.ndarray, present: np.ndarray, m: int, a: np.ndarray, b: np.ndarray,
+    def cut(cls, src: np.ndarray, seen: np.ndarray, m: int, a: np.ndarray, b: np.ndarray,
             context: int) -> _Validation:
-        """Validation gaps next to the marker's interior gaps [a, b) (``_validation_gaps``)."""
-        va, vb = _validation_gaps(present, a, b, context)
+        """Validation gaps next to the marker's interior gaps [a, b) (``_validation_gaps``).
+
+        Each validation gap, with its edge samples, sees the other markers only where they
+        are seen at the same offsets in the real gap it was cut for: a marker occluded
+        with the target (two markers behind one arm) is missing in the validation too, so
+        the donor fills are measured with the inputs they will have.
+        """
+        present = seen[m]
+        va, vb, owner = _validation_gaps(present, a, b, context)
         if len(va):
             present = present.copy()
             for s, e in zip(va, vb):
                 present[s:e] = False
         vframes, vgid = _gap_layout(va, vb)
-        return cls(va, vb, vgid, src[vframes, m], present)
+        return cls(va, vb, vgid, src[vframes, m], present, _co_missing(seen, m, a[owner], va, vb))
 
     @classmethod
-    def none(cls, present: np.ndarray) -> _Validation:
+    def none(cls, seen: np.ndarray, m: int) -> _Validation:
         """No validation: a fixed rule chooses the method."""
         empty = np.zeros(0, np.int64)
-        return cls(empty, empty, empty, np.zeros((0, 3)), present)
+        return cls(empty, empty, empty, np.zeros((0, 3)), seen[m], seen)
 
     @property
     def measured(self) -> bool:
@@ -809,19 +906,42 @@ class _Validation:
         """Mean 3D error of a fill (F, 3) of the validation gaps, per gap."""
         return _per_gap_mean(norm(fill - self.truth), self.gid, len(self.va))
 
+    def donor_fills(self, model: _DonorModel, src: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``_donor_fill`` of the validation gaps at every ridge strength, the other markers
+        seen as ``self.seen`` says."""
+        return _donor_fill(replace(model, seen=self.seen), src, self.va, self.vb, RIDGE)
+
+
+def _co_missing(seen: np.ndarray, m: int, a_real: np.ndarray, va: np.ndarray, vb: np.ndarray) -> np.ndarray:
+    """``seen`` with each validation window [va - 1, vb] missing the other markers that are
+    missing at the same offsets of its real gap's window (starting at ``a_real - 1``);
+    ``seen`` itself where no real gap has a marker missing with the target."""
+    n = seen.shape[1]
+    frames_v, gid = _gap_layout(va - 1, vb + 1)
+    frames_r = np.clip(frames_v - va[gid] + a_real[gid], 0, n - 1)
+    inside = (frames_v >= 0) & (frames_v < n)
+    frames_v, frames_r = frames_v[inside], frames_r[inside]
+    lost = ~seen[:, frames_r]
+    lost[m] = False
+    if not lost.any():
+        return seen
+    out = seen.copy()
+    out[:, frames_v] &= ~lost
+    return out
+
 
 def _donor_fills(
     src: np.ndarray, seen: np.ndarray, runs_of: _Gaps, m: int, a: np.ndarray, b: np.ndarray,
-    named: list[int], dist: Distances, val: _Validation, interior: np.ndarray, err_s: np.ndarray,
+    named: list[int], dist: Distances, val: _Validation, in_time: _InTime, interior: np.ndarray,
     rule_short: np.ndarray,
 ) -> _DonorFills:
     """Donor fills of marker m's gaps [a, b): the main donor model, then models on other
     donor sets (``_donor_sets``) for the gaps it cannot fill.
 
     Each model's ridge strength is the one that measured best on the validation gaps.
-    Donors fill only the gaps where they are expected to beat the (much cheaper)
-    polynomial (expected error below ``err_s``), or without validation, where the rule
-    asks for them (gaps not ``rule_short``, and every gap at an edge).
+    Donors fill only the gaps where they (alone or blended) are expected to beat the
+    (much cheaper) fill in time, or without validation, where the rule asks for them
+    (gaps not ``rule_short``, and every gap at an edge).
     """
     n = seen.shape[1]
     lengths = (b - a).astype(np.float64)
@@ -833,20 +953,13 @@ def _donor_fills(
         model = _fit_donor_model(src, val.present, seen, m, named, dist, donors)
         if model is None:
             continue
-        alpha, err, val_fill = RIDGE_DEFAULT, np.full(len(a), np.inf), None
+        measured = _measure_donor(model, src, val, in_time, lengths, interior)
         if val.measured:
-            vd, vok = _donor_fill(model, src, val.va, val.vb, RIDGE)
-            if vok.any():
-                e_d = np.stack([val.errors(d) for d in vd])[:, vok]
-                best = int(np.argmin(np.median(e_d, axis=1)))
-                alpha, val_fill = RIDGE[best], vd[best]
-                err = _similar_length_error(e_d[best], (val.vb - val.va)[vok], lengths)
-        if val.measured:
-            useful = todo & ~(interior & (err >= err_s))
+            useful = todo & ~(interior & (measured.err >= in_time.err))
         else:
             useful = todo & ~(interior & rule_short)
         g = np.flatnonzero(useful)
         if len(g):
-            out.add(model, src, a, b, g, alpha, err, val_fill)
+            out.add(model, src, a, b, g, measured)
         todo &= useful & ~out.ok
     return out
