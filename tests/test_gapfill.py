@@ -61,3 +61,30 @@ def test_tennis_fill_no_worse_than_the_best_baseline(shared_data, length_s):
     mean = {k: float(np.concatenate(v).mean()) for k, v in errors.items()}
     best = min(mean[k] for k in ("linear", "cubic", "pca"))
     assert mean["product"] <= best, mean
+
+
+def test_short_gaps_in_a_real_capture_no_worse_than_the_cubic_spline(shared_data):
+    """0.1 s gaps (5 frames at 50 Hz) in six markers of the tennis serve: the fills the
+    per-gap validation picks are together no worse than the cubic spline through each
+    marker's whole trajectory (the baseline that wins most short gaps), and each gap's
+    record names its fill and the error that fill measured on the marker's own data."""
+    full = read_recording(shared_data / "kinematics_tennis_serve.c3d")
+    rng = np.random.default_rng(0)
+    L = int(round(0.1 * full.frequency))
+    pos = full.positions.copy()
+    cuts = [(int(m), int(rng.integers(L + 20, full.n_frames - 2 * L - 20))) for m in rng.choice(full.n_markers, 6, replace=False)]
+    for m, a in cuts:
+        pos[a:a + L, m] = np.nan
+    filled, gaps = fill_gaps(MarkerTable(pos, list(full.names), full.frequency), max_gap=0.2)
+    product, cubic = [], []
+    for m, a in cuts:
+        frames = np.arange(a, a + L)
+        truth = full.positions[frames, m]
+        product.append(np.linalg.norm(filled.positions[frames, m] - truth, axis=1))
+        cubic.append(np.linalg.norm(_cubic(pos, m, frames) - truth, axis=1))
+    assert np.concatenate(product).mean() <= np.concatenate(cubic).mean()
+    assert len(gaps) == 6
+    for g in gaps:
+        assert g.fill.split("+")[0] in ("linear", "quintic", "cubic", "donor", "room"), g
+        assert g.expected_mm is not None and 0 < g.expected_mm < 10, g
+        assert (g.method == "spline") == (g.fill in ("linear", "quintic", "cubic")), g
