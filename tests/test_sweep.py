@@ -90,7 +90,7 @@ def test_a_killed_driver_is_resumed_with_nothing_lost_or_run_twice(cluster, tmp_
     driver = subprocess.Popen(dance_command(*args), env=dance_env(), stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL)
     table = out / "sweep.csv"
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 180  # a cold worker compiles first; slow on a loaded machine
     while not (table.exists() and len(table.read_text().splitlines()) >= 2):  # the first finished run
         assert driver.poll() is None and time.monotonic() < deadline, "the driver ended before its first run"
         time.sleep(0.05)
