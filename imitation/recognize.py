@@ -14,9 +14,9 @@ Outputs, written together and atomically (``RUN_DIR`` or ``out``), the JSON last
 ``recognition.rrd``   the demonstrator coloured by the recognised module, true and
                       recognised movement as state timelines, λ and the evidence per module
 ``recognition.json``  ``nmi_winner_context``, ``boundary_f1``, ``switch_latency_steps``
-                      (median over the movement changes of the steps until the winner
-                      changes; a change the winner never follows counts the whole
-                      movement), ``latencies``, ``share_correct`` (steps whose winner
+                      (median over the movement changes of the steps to the nearest winner
+                      change, early or late, within half a movement; ``switch_latencies``),
+                      ``latencies``, ``share_correct`` (steps whose winner
                       stands for the true movement), the settings and the epoch of the
                       weights (``trained_epochs``)
 """
@@ -76,7 +76,12 @@ def _number(v) -> str:
 
 
 def switch_latencies(winner: np.ndarray, context: np.ndarray) -> list[int]:
-    """Per movement change: the steps until the winner first changes (within the movement).
+    """Per movement change: the steps between it and the nearest winner change.
+
+    A winner change belongs to a movement change when it lies within half a movement of it
+    (between the midpoints of the movements on either side), before or after it; one that
+    comes early counts as much as one that comes late. A movement change with no winner
+    change near it counts the half-movements' length, as if it were never followed.
 
     Parameters
     ----------
@@ -86,20 +91,23 @@ def switch_latencies(winner: np.ndarray, context: np.ndarray) -> list[int]:
     Returns
     -------
     list[int]
-        One latency per change of ``context``; a change the winner does not follow before
-        the next one counts the whole movement's length.
+        One latency (≥ 0 steps) per change of ``context``.
 
     Examples
     --------
     >>> switch_latencies(np.array([0, 0, 0, 1, 1, 1]), np.array([0, 0, 1, 1, 1, 1]))
     [1]
+    >>> switch_latencies(np.array([0, 1, 1, 1, 1, 1]), np.array([0, 0, 1, 1, 1, 1]))
+    [1]
     """
     changes, switches = change_points(context), change_points(winner)
-    ends = list(changes[1:]) + [len(context)]
+    bounds = np.r_[0, changes, len(context)]
     out = []
-    for start, end in zip(changes, ends):
-        inside = switches[(switches >= start) & (switches < end)]
-        out.append(int(inside[0] - start) if inside.size else int(end - start))
+    for k, change in enumerate(changes):
+        lo = (bounds[k] + change) // 2
+        hi = (change + bounds[k + 2] + 1) // 2
+        near = switches[(switches >= lo) & (switches < hi)]
+        out.append(int(np.abs(near - change).min()) if near.size else int(max(change - lo, hi - change)))
     return out
 
 

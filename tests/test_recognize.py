@@ -65,7 +65,8 @@ def test_filter_follows_the_evidence_with_a_switch_penalty():
     sticky = filter_responsibilities(e, e, RecognitionSettings(switch_prob=1e-9, sharpness=0.5))
     assert sticky.argmax(axis=1)[5] == 0  # nearly no switching: one step of evidence is not enough
     assert switch_latencies(np.array([0, 0, 0, 0, 1]), np.array([0, 0, 1, 1, 1])) == [2]
-    assert switch_latencies(np.array([0, 0, 0, 0]), np.array([0, 0, 1, 1])) == [2]  # never followed
+    assert switch_latencies(np.array([0, 0, 0, 0]), np.array([0, 0, 1, 1])) == [1]  # never followed: half a movement
+    assert switch_latencies(np.array([0, 1, 1, 1, 1, 1, 1, 1]), np.array([0, 0, 0, 0, 1, 1, 1, 1])) == [2]  # early
     with pytest.raises(ValueError, match="switch_prob"):
         RecognitionSettings(switch_prob=0.0)
 
