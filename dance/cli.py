@@ -522,7 +522,7 @@ def view_files(target: str, data_dir: Path = Path("data/processed")) -> list[Pat
     if path.suffix == ".rrd" and path.is_file():
         return [path]
     if path.is_dir():
-        files = [path / "recording.rrd", path / "eval.rrd"]
+        files = [path / "recording.rrd", path / "eval.rrd", path / "recognition.rrd"]
         what = "recording.rrd or eval.rrd (train without --no-rrd)"
     else:
         files = [data_dir / f"{target}.ingest.rrd", data_dir / f"{target}.angles.rrd"]
