@@ -103,7 +103,7 @@ def test_default_memory_is_every_network_as_before(variant, fingerprint):
 
 
 def test_memory_is_read_from_the_config_and_set():
-    assert load_config("ks").architecture.memory == NETWORK_KINDS
+    assert load_config("ks").architecture.memory == ("forward", "inverse")  # shipped: predictors without memory
     assert load_config("ks-thesis").architecture.memory == NETWORK_KINDS
     config = load_config("ks", ['architecture.memory=["forward", "inverse"]'])
     assert architecture_spec(config, load_targets(config)).memory == ("forward", "inverse")
@@ -129,7 +129,7 @@ def test_bad_memory_settings_are_one_line_errors(setting, message):
 def test_bad_memory_kind_in_a_file_names_its_line(tmp_path):
     base = (REPO / "imitation" / "experiments" / "ks.toml").read_text()
     bad = tmp_path / "bad.toml"
-    bad.write_text(base.replace("[architecture]\n", '[architecture]\nmemory = ["forward", "hippocampus"]\n', 1))
+    bad.write_text(base.replace('memory = ["forward", "inverse"]', 'memory = ["forward", "hippocampus"]', 1))
     with pytest.raises(InputError) as err:
         load_config(bad)
     line = bad.read_text().splitlines().index('memory = ["forward", "hippocampus"]') + 1
