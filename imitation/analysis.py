@@ -814,8 +814,9 @@ def hypothesis_table(summary: Summary | None, evaluation: EvalReport | None = No
         if summary.complete:
             label = f"training (epoch {summary.epochs - 1})"
         else:  # a stopped run: its hypotheses are of its last detail epoch
-            label = (f"training (epoch {summary.hypotheses_epoch}, stopped at {summary.epochs} of "
-                     f"{summary.epochs_planned})")
+            at = ("a learning-off epoch of the whole sequence" if summary.hypotheses_epoch is None
+                  else f"epoch {summary.hypotheses_epoch}")  # None: the sequential curriculum's
+            label = f"training ({at}, stopped at {summary.epochs} of {summary.epochs_planned})"
         sources.append((label, summary))
     if evaluation:
         order = " [movements reordered]" if evaluation.shuffled else ""

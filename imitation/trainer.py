@@ -763,7 +763,9 @@ class TrainResult:
             return [f"{self.dir} is complete ({s.epochs} epochs); nothing to do"]
         fall = s.feedback_ratio_fall
         return [
-            f"{s.experiment} (seed {s.seed}): {s.epochs} epochs x {s.steps_per_epoch} steps in "
+            f"{s.experiment} (seed {s.seed}): {s.epochs} epochs"
+            + (f" x {s.steps_per_epoch} steps" if s.forgetting_feedback_deg is None else " (one movement at a time)")
+            + " in "
             f"{s.wall_seconds:.1f} s ({s.control_steps_per_second:.0f} control steps/s)",
             f"  tracking error (last epoch) {s.tracking_mae_deg:.2f} deg; feedback controller alone "
             f"{s.feedback_only_mae_deg:.2f} deg",
