@@ -45,8 +45,12 @@ def cli(*args) -> tuple[int, str]:
     return result.exit_code, result.stderr
 
 
+#: the notice of the very first training of an install (numba compiles, then caches on disk)
+COMPILING = "compiling the training kernels"
+
+
 def one_error_line(stderr: str) -> str:
-    lines = [line for line in stderr.splitlines() if line.strip()]
+    lines = [line for line in stderr.splitlines() if line.strip() and not line.startswith(COMPILING)]
     assert len(lines) == 1 and lines[0].startswith("error: "), stderr
     return lines[0]
 

@@ -109,7 +109,11 @@ def test_training_streams_live_to_a_grpc_server(tmp_path, run_dir):
             size = saved.stat().st_size if saved.exists() else -1
     finally:
         server.send_signal(signal.SIGINT)
-        server.wait(20)
+        try:
+            server.wait(60)  # the viewer's own shutdown; slow on a loaded machine
+        except subprocess.TimeoutExpired:
+            server.kill()  # what it received is on disk already (the size stopped growing above)
+            server.wait()
     reader = RrdReader(saved)
     assert [(r.application_id, r.recording_id) for r in reader.recordings()] == [("dance_train", "ks-0-live")]
     _, live, span = _read(saved)
