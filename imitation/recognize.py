@@ -151,7 +151,8 @@ def _report(run, demo: Targets, lam: np.ndarray, assignment: dict[str, int], set
         "boundary_tolerance": tolerance,
         "switch_latency_steps": float(np.median(latencies)) if latencies else None,
         "latencies": latencies,
-        "share_correct": float(np.mean(named == true_labels)) if assignment else None,
+        # only where the demonstration's movements are the ones the run was trained on
+        "share_correct": float(np.mean(named == true_labels)) if set(demo.labels) <= set(assignment) else None,
         "training_assignment": assignment,
         "transitions": int(change_points(winner).size),
         "settings": asdict(settings),
