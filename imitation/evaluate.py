@@ -50,7 +50,6 @@ Outputs, written atomically (the report last):
 
 from __future__ import annotations
 
-import contextlib
 import io
 from dataclasses import dataclass
 from pathlib import Path
@@ -231,25 +230,13 @@ def evaluate_modes(run: Run, seed: int = 0) -> dict[str, ModeNumbers]:
     """
     tolerance = run.config.hypotheses.boundary_tolerance
     segments = movement_segments(run.targets.context)
-    shuffled = None
-    if len(segments) > 1:
-        targets = reorder_targets(run.targets, movement_order(len(segments), seed))
-        shuffled = Imitator(run.spec, run.imitator.robot, targets, run.imitator.weights.copy())
+    shuffled = reorder_targets(run.targets, movement_order(len(segments), seed)) if len(segments) > 1 else None
     out = {}
     for name, (mode, reordered) in MODES.items():
-        imitator = shuffled if reordered else run.imitator
-        if imitator is not None:
-            out[name] = ModeNumbers(**epoch_mode_numbers(imitator.imitate(mode), imitator.targets, tolerance))
+        targets = shuffled if reordered else run.targets
+        if targets is not None:
+            out[name] = ModeNumbers(**epoch_mode_numbers(run.imitator.imitate(mode, targets), targets, tolerance))
     return out
-
-
-def _training_assignment(files: RunDir) -> dict[str, int] | None:
-    """The context → module assignment of summary.json, where there is a readable one."""
-    if not files.summary.exists():
-        return None
-    with contextlib.suppress(InputError):
-        return files.read_summary().context_assignment
-    return None
 
 
 def evaluate(run_dir: str | Path, epochs: int = 1, shuffle: bool = False, seed: int | None = None,
@@ -322,7 +309,7 @@ def evaluate(run_dir: str | Path, epochs: int = 1, shuffle: bool = False, seed: 
         **_summary_metrics(log, imitator.targets_scaled, targets, n),
         **hypotheses,
         files={"detail": RunDir.EVAL_DETAIL, "recording": RunDir.EVAL_RRD if rrd else None},
-        training_assignment=_training_assignment(files),
+        training_assignment=files.training_assignment(),
         reference=reference,
         recognition=recognition,
         modes=evaluate_modes(run, 0 if seed is None else seed),

@@ -23,7 +23,6 @@ Outputs, written together and atomically (``RUN_DIR`` or ``out``), the JSON last
 
 from __future__ import annotations
 
-import contextlib
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -35,7 +34,6 @@ from dance.core.errors import InputError
 from dance.core.files import OutputSet
 from dance.core.rrd import close_rrd, log_states, open_rrd
 
-from .architecture import Imitator
 from .evaluate import movement_order, movement_segments, reorder_targets
 from .metrics import boundary_f1, change_points, nmi
 from .recognition import DEFAULT_SETTINGS, RecognitionSettings, filter_responsibilities
@@ -124,20 +122,11 @@ def _demonstration(run, target: str | Path | None, shuffle_seed: int | None) -> 
     return reorder_targets(run.targets, movement_order(len(segments), shuffle_seed))
 
 
-def _assignment(files: RunDir) -> dict[str, int]:
-    """The movement → module assignment of training (summary.json), or none."""
-    with contextlib.suppress(InputError):
-        if files.summary.exists():
-            return dict(files.read_summary().context_assignment or {})
-    return {}
-
-
-def _report(run, demo: Targets, lam: np.ndarray, assignment: dict[str, int], settings: RecognitionSettings,
-            recording: bool) -> dict:
+def _report(run, demo: Targets, lam: np.ndarray, assignment: dict[str, int], stands_for: dict[int, str],
+            settings: RecognitionSettings, recording: bool) -> dict:
     winner = lam.argmax(axis=1)
     tolerance = run.config.hypotheses.boundary_tolerance
     latencies = switch_latencies(winner, demo.context)
-    stands_for = {m: label for label, m in assignment.items()}
     true_labels = np.array(demo.labels, dtype=object)[demo.context]
     named = np.array([stands_for.get(int(w), "") for w in winner], dtype=object)
     return {
@@ -160,8 +149,7 @@ def _report(run, demo: Targets, lam: np.ndarray, assignment: dict[str, int], set
     }
 
 
-def _csv_bytes(demo: Targets, lam: np.ndarray, assignment: dict[str, int]) -> bytes:
-    stands_for = {m: label for label, m in assignment.items()}
+def _csv_bytes(demo: Targets, lam: np.ndarray, stands_for: dict[int, str]) -> bytes:
     n = lam.shape[1]
     lines = ["step,movement,winner,winner_movement," + ",".join(f"lambda_{i}" for i in range(n))]
     for t, (c, row) in enumerate(zip(demo.context, lam)):
@@ -209,7 +197,7 @@ def _about(report: dict) -> str:
 
 
 def _write_recording(path: Path, run, demo: Targets, lam: np.ndarray, evidence: np.ndarray,
-                     assignment: dict[str, int], report: dict) -> None:
+                     stands_for: dict[int, str], report: dict) -> None:
     n = lam.shape[1]
     rec = open_rrd(path, _blueprint(n), application_id=APPLICATION_ID,
                    recording_id=f"{run.config.experiment}-{run.config.run.seed}-recognize")
@@ -223,7 +211,6 @@ def _write_recording(path: Path, run, demo: Targets, lam: np.ndarray, evidence: 
         rec.send_columns(f"step/{entity}", indexes=[rr.TimeColumn("step", sequence=step)],
                          columns=rr.Scalars.columns(scalars=values))
     true = np.array(demo.labels, dtype=object)[demo.context]
-    stands_for = {m: label for label, m in assignment.items()}
     winner = lam.argmax(axis=1)
     named = np.array([f"module {w}" + (f" ({stands_for[w]})" if w in stands_for else "") for w in winner], dtype=object)
     palette = movement_palette(list(dict.fromkeys(true)))
@@ -274,15 +261,15 @@ def recognize(run_dir: str | Path, target: str | Path | None = None, shuffle_see
     if run.epochs_done == 0:
         raise InputError(run.files.checkpoint, "no epoch trained yet; nothing to recognise with")
     demo = _demonstration(run, target, shuffle_seed)
-    imitator = Imitator(run.spec, run.imitator.robot, demo, run.imitator.weights.copy())
-    fwd_sq, inv_sq = imitator.demonstration_evidence()
+    fwd_sq, inv_sq = run.imitator.demonstration_evidence(demo)
     lam = filter_responsibilities(fwd_sq, inv_sq, settings)
-    assignment = _assignment(run.files)
-    report = _report(run, demo, lam, assignment, settings, rrd)
+    assignment = run.files.training_assignment() or {}
+    stands_for = {m: label for label, m in assignment.items()}  # module → the movement it won in training
+    report = _report(run, demo, lam, assignment, stands_for, settings, rrd)
     folder = Path(out) if out is not None else run.files.path
     with OutputSet(folder) as files:
-        files.write_bytes(CSV, _csv_bytes(demo, lam, assignment))
+        files.write_bytes(CSV, _csv_bytes(demo, lam, stands_for))
         if rrd:
-            _write_recording(files.path(RRD), run, demo, lam, np.sqrt(fwd_sq * inv_sq), assignment, report)
+            _write_recording(files.path(RRD), run, demo, lam, np.sqrt(fwd_sq * inv_sq), stands_for, report)
         files.write_json(JSON, report)
     return Recognition(folder, report)

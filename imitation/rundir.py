@@ -632,6 +632,21 @@ class RunDir:
         data = _read_json_object(self.summary, "no summary yet (the run has not finished)")
         return _build(Summary, data, self.summary, "summary")
 
+    def training_assignment(self) -> dict[str, int] | None:
+        """The movement → module assignment of summary.json, where there is a readable one.
+
+        Returns
+        -------
+        dict[str, int] or None
+            Each movement's winning module in training; None without a readable summary.json.
+        """
+        if not self.summary.exists():
+            return None
+        try:
+            return self.read_summary().context_assignment
+        except InputError:
+            return None
+
     def write_curriculum(self, report: CurriculumReport) -> None:
         """Write curriculum.json atomically.
 
