@@ -147,7 +147,7 @@ def test_max_gap_edges_and_fragments_on_synthetic():
     assert by[("R_WRI", 411)].to_dict() == {"marker": "R_WRI", "start_frame": 411, "n_frames": 300, "method": "unfilled",
                                             "fill": "", "expected_mm": None}
     filled = by[("R_ELB", 111)]  # what filled it, and how well that measured on gaps cut into the marker's own data
-    assert filled.fill.split("+")[0].removesuffix("-bones") in ("linear", "quintic", "cubic", "donor", "room"), filled
+    assert filled.fill.split("+")[0].removesuffix("-bones") in ("linear", "quintic", "cubic", "donor", "room", "pca"), filled
     assert filled.expected_mm is not None and 0 < filled.expected_mm < 10
 
 

@@ -86,7 +86,7 @@ def test_short_gaps_in_a_real_capture_no_worse_than_the_cubic_spline(shared_data
     assert np.concatenate(product).mean() <= np.concatenate(cubic).mean()
     assert len(gaps) == 6
     for g in gaps:
-        assert g.fill.split("+")[0].removesuffix("-bones") in ("linear", "quintic", "cubic", "donor", "room"), g
+        assert g.fill.split("+")[0].removesuffix("-bones") in ("linear", "quintic", "cubic", "donor", "room", "pca"), g
         assert g.expected_mm is not None and 0 < g.expected_mm < 10, g
         assert (g.method == "spline") == (g.fill in ("linear", "quintic", "cubic")), g
 
@@ -113,3 +113,25 @@ def test_a_wrist_gap_keeps_the_forearm_length():
         assert np.abs(kept - forearm.mean()).max() < 3 * forearm.std() + 1.0
         error = np.linalg.norm(filled.positions[frames, wrist] - pos[frames, wrist], axis=1).mean()
         assert error < np.linalg.norm(_pca(holed, wrist, frames) - pos[frames, wrist], axis=1).mean()
+
+
+def test_pca_regression_is_a_candidate():
+    """A 0.5 s gap of the right wrist, with the head, in the synthetic YMCA dance (seed 2):
+    the wrist has no rigid donor set, and the local-frame donor fill that the validation
+    preferred before PCA regression was a candidate missed it by 88 mm. Gløersen &
+    Federolf's PCA regression (a probabilistic-PCA model of all markers) measured better
+    on the wrist's own data and fills it within a few mm, better than the PCA baseline."""
+    _, truth = synthesize_ymca(seed=2)
+    names = [c[:-2] for c in truth.columns if c.endswith(" X")]
+    pos = np.stack([truth[[f"{n} X", f"{n} Y", f"{n} Z"]].to_numpy() for n in names], axis=1)
+    pos = pos + np.random.default_rng(2).normal(0.0, 1.0, pos.shape)
+    wrist = names.index("R_WRIST")
+    holed = pos.copy()
+    holed[173:273, [wrist, names.index("HEAD")]] = np.nan
+    filled, gaps = fill_gaps(MarkerTable(holed, names, 200.0), max_gap=0.5)
+    (gap,) = [g for g in gaps if g.marker == "R_WRIST"]
+    assert gap.fill.startswith("pca"), gap
+    frames = np.arange(173, 273)
+    error = np.linalg.norm(filled.positions[frames, wrist] - pos[frames, wrist], axis=1).mean()
+    assert error < 10.0
+    assert error < np.linalg.norm(_pca(holed, wrist, frames) - pos[frames, wrist], axis=1).mean()

@@ -25,8 +25,10 @@ recording — on the 14-marker YMCA set at 200 Hz a fill in time wins up to 200 
   correlation idea of Gløersen & Federolf 2016, PLoS ONE 11:e0152616). Missing inputs
   just drop out of the regression; the ridge strength is chosen by the validation.
   A gap whose donors are missing is tried with the most rigid markers seen there. The
-  same regression on the room coordinates (no donor frame) is one more candidate (for
-  gaps the others are expected to fill worse than ``ROOM_MIN_ERROR_MM``). Each donor
+  same regression on the room coordinates (no donor frame) is one more candidate, and
+  PCA regression (Gløersen & Federolf's own: a probabilistic-PCA model of all markers,
+  conditioned on those seen) another (both for gaps the others are expected to fill
+  worse than ``ROOM_MIN_ERROR_MM``). Each donor
   fill is also tried held to the donors' usual distances from the target (soft skeleton
   constraints, ``_bone_refine``: a wrist stays a forearm's length from its elbow), and
   used so where that measured better (``-bones`` in the fill's name). Where a donor
@@ -85,7 +87,9 @@ RIDGE = (1e-7, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 1e6)  # candidates; vali
 RIDGE_DEFAULT = 1e-2  # when there is nothing to validate on
 MAX_VALIDATION = 40  # artificial gaps per marker next to its real ones
 MIN_SIMILAR = 8  # validation gaps of similar length wanted for each gap
-ROOM_MIN_ERROR_MM = 5.0  # the room-frame regression is tried only for gaps expected worse than this
+PCA_VARIANCE = 0.999  # the low-rank model keeps the components that explain this much ...
+PCA_MAX_COMPONENTS = 20  # ... and at most this many
+ROOM_MIN_ERROR_MM = 5.0  # the room-frame regressions are tried only for gaps expected worse than this
 DEFAULT_SPLINE_MAX = 0.1  # s: the rule's threshold when there is nothing to measure on
 BONE_STEPS = 8  # most Gauss-Newton steps of the distance constraints (``_held_to_distances``)
 BONE_TOLERANCE_MM = 1e-3  # ... which stop once no step moves a point by more than this
@@ -109,8 +113,9 @@ class GapRecord:
         alone or blended with one in time) or ``"unfilled"``.
     fill
         The candidate that filled it: ``linear``, ``quintic`` or ``cubic`` (in time),
-        ``donor`` (the local-frame regression), ``room`` (the room-frame one), either held
-        to the donors' distances (``donor-bones``, ``room-bones``), or a blend such as
+        ``donor`` (the local-frame regression), ``room`` (the room-frame one), ``pca`` (PCA
+        regression), either held to the donors' distances (``donor-bones``, ``room-bones``,
+        ``pca-bones``), or a blend such as
         ``donor+cubic``; ``""`` where unfilled.
     expected_mm
         Its mean 3D error on the validation gaps of similar length (the median over
@@ -331,6 +336,7 @@ class _DonorModel:
     cov: np.ndarray  # covariance of the weighted local coordinates (3 + 3K, 3 + 3K)
     seen: np.ndarray  # (markers, frames) presence as read: only those samples are used
     rigid: bool = True  # False: the regression in the room's frame (no donor frame)
+    kind: str = "donor"  # "donor" (local frame), "room" (room frame), "pca" (room frame, low rank)
 
     def frame_fit(self, positions: np.ndarray, wframes: np.ndarray, wfirst: np.ndarray) -> tuple[_Fit | None, np.ndarray]:
         """Rigid donor frame at each frame of some windows (starting at ``wfirst`` in
@@ -381,6 +387,7 @@ class _DonorModel:
 def _fit_donor_model(
     positions: np.ndarray, present_t: np.ndarray, seen: np.ndarray, m: int,
     named: list[int], dist: Distances, donors: list[int] | None = None, rigid: bool = True,
+    low_rank: bool = False,
 ) -> _DonorModel | None:
     """Fit the local-frame regression model of marker ``m`` (once per marker and donor set).
 
@@ -396,7 +403,9 @@ def _fit_donor_model(
     the donor frame has only noise left there, and scaling that noise up to unit variance
     would let the regression fit it. Not ``rigid``: the same regression on the room
     coordinates (Gløersen & Federolf's own setting), which wins where the donors are not
-    rigid enough to carry a frame.
+    rigid enough to carry a frame. ``low_rank`` (with ``rigid`` False): every input weighed
+    the same and the covariance replaced by its probabilistic-PCA approximation
+    (``_ppca_covariance``): Gløersen & Federolf's PCA regression, as one more candidate.
     """
     n = positions.shape[0]
     if donors is None:
@@ -428,9 +437,28 @@ def _fit_donor_model(
     d = d_all[inputs]
     sigma = 5.0 * max(float(d.min()), 1.0)
     colw = np.repeat(np.concatenate(([1.0], np.exp(-(d**2) / (2 * sigma**2)))), 3)
+    if low_rank:
+        colw = np.ones_like(colw)
     zc = (loc - mu) * colw
-    return _DonorModel(m, donors, inputs, ref, weight, spread, dist.mean[m, donors], mu, colw, zc.T @ zc / len(zc),
-                       seen, rigid)
+    cov = zc.T @ zc / len(zc)
+    if low_rank:
+        cov = _ppca_covariance(cov)
+    return _DonorModel(m, donors, inputs, ref, weight, spread, dist.mean[m, donors], mu, colw, cov,
+                       seen, rigid, "pca" if low_rank else ("donor" if rigid else "room"))
+
+
+def _ppca_covariance(cov: np.ndarray) -> np.ndarray:
+    """The probabilistic-PCA approximation of a covariance (Tipping & Bishop 1999): its
+    leading components that explain ``PCA_VARIANCE`` of the variance (at most
+    ``PCA_MAX_COMPONENTS``), plus the mean of the rest as isotropic noise. Conditioning it
+    on the inputs seen is Gløersen & Federolf's PCA regression, whose truncation is the
+    regulariser: a marker's position comes from the few whole-body patterns, not from noise."""
+    evals, evecs = np.linalg.eigh(cov)
+    evals, evecs = np.maximum(evals[::-1], 0.0), evecs[:, ::-1]
+    explained = np.cumsum(evals) / max(float(evals.sum()), 1e-12)
+    k = min(int(np.searchsorted(explained, PCA_VARIANCE)) + 1, PCA_MAX_COMPONENTS, len(evals) - 1)
+    noise = float(evals[k:].mean()) if k < len(evals) else 0.0
+    return (evecs[:, :k] * (evals[:k] - noise)) @ evecs[:, :k].T + noise * np.eye(len(evals))
 
 
 def _donor_fill(
@@ -694,8 +722,9 @@ def _fill_marker(
     rule_short = lengths <= (spline_max if spline_max is not None else DEFAULT_SPLINE_MAX) * freq
     in_time = _InTime.measure(src[:, m], val, lengths, interior, context)
     donor = _donor_fills(src, seen, runs_of, m, a, b, named, dist, val, in_time, interior, rule_short)
-    if val.measured and (donor.best_err(in_time.err) > ROOM_MIN_ERROR_MM).any():  # the room-frame regression where it beats them
-        _room_fill(src, seen, m, a, b, named, dist, val, in_time, interior, donor)
+    if val.measured:  # the room-frame regressions where they beat them: distance-weighted, then low-rank (PCA)
+        for low_rank in (False, True):
+            _room_fill(src, seen, m, a, b, named, dist, val, in_time, interior, donor, low_rank)
 
     # per gap, the candidate with the lowest expected error (or the rule), then the blend; none: unfilled
     if val.measured:
@@ -725,7 +754,7 @@ def _fill_marker(
 def _fill_names(use_s: np.ndarray, use_d: np.ndarray, blend: np.ndarray, best_time: np.ndarray,
                 donor: _DonorFills) -> np.ndarray:
     """Each gap's fill by name: one of ``TIME_NAMES``, ``donor`` (the local-frame
-    regression), ``room`` (the room-frame one), ``-bones`` added where held to the donors'
+    regression), ``room`` (the room-frame one), ``pca``, ``-bones`` added where held to the donors'
     distances, a blend as ``donor+cubic``; "" unfilled."""
     time_name = np.array(TIME_NAMES, dtype=object)[best_time]
     donor_name = np.array([*donor.kinds, ""], dtype=object)[donor.source] + np.where(donor.bones, "-bones", "")
@@ -887,16 +916,21 @@ def _blend_stats(val: _Validation, donor_v: np.ndarray, in_time: _InTime, length
 def _room_fill(
     src: np.ndarray, seen: np.ndarray, m: int, a: np.ndarray, b: np.ndarray, named: list[int],
     dist: Distances, val: _Validation, in_time: _InTime, interior: np.ndarray, donor: _DonorFills,
+    low_rank: bool = False,
 ) -> None:
     """The donor regression in the room's frame, into ``donor`` for the gaps where it alone
-    measured better than the fill in time and the local-frame donor fill alone.
+    measured better than the fill in time and the donor fills so far alone.
 
-    Tried only for gaps whose best candidate so far (a blend included) is expected above
-    ``ROOM_MIN_ERROR_MM``:
-    below that there is little left to gain, and the model's fit and validation cost about
-    a quarter of the filling time of a long recording of short gaps.
+    ``low_rank``: the probabilistic-PCA model instead of the distance-weighted one
+    (``_ppca_covariance``). Tried only for gaps whose best candidate so far (a blend
+    included) is expected above ``ROOM_MIN_ERROR_MM``: below that there is little left to
+    gain, and each model's fit and validation cost about a quarter of the filling time of a
+    long recording of short gaps (measured for the low-rank one: ungated, 1.47× that time
+    for 0.1 mm less error at 1 s on ``bench/gapfill.py``).
     """
-    model = _fit_donor_model(src, val.present, seen, m, named, dist, rigid=False)
+    if not (donor.best_err(in_time.err) > ROOM_MIN_ERROR_MM).any():
+        return
+    model = _fit_donor_model(src, val.present, seen, m, named, dist, rigid=False, low_rank=low_rank)
     if model is None:
         return
     measured = _measure_donor(model, src, val, in_time, (b - a).astype(np.float64), interior)
@@ -916,7 +950,7 @@ class _DonorFills:
     blend_err: np.ndarray  # (G,) the blend's expected error (inf: unknown)
     source: np.ndarray  # (G,) which model filled it (index into kinds; -1: none)
     bones: np.ndarray  # (G,) whether it is held to the donors' distances (``_bone_refine``)
-    kinds: list[str]  # each model's kind: "donor" (local frame) or "room"
+    kinds: list[str]  # each model's kind: "donor" (local frame), "room" or "pca" (``_DonorModel.kind``)
 
     @classmethod
     def empty(cls, a: np.ndarray, b: np.ndarray) -> _DonorFills:
@@ -945,7 +979,7 @@ class _DonorFills:
         self.blend_err[g] = measured.blend_err[g]
         self.source[g] = len(self.kinds)
         self.bones[g] = bones
-        self.kinds.append("donor" if model.rigid else "room")
+        self.kinds.append(model.kind)
         return g
 
 
