@@ -127,6 +127,20 @@ the feedback command u_fb,j, the inverse models' error in command units (kept at
 of the state, 0 before the first epoch), so the noise is as large as the commands are
 wrong and shrinks as they are learnt.
 
+Motor noise at the joins (``noise_window`` W steps, 0: every step; ``noise_sigma`` σ_u,j per
+joint in place of one σ_u; ``noise_hold``): another order of the movements differs from
+the trained one only where one movement follows another, so the noise can be kept there
+and the movements' insides left as precise as without it. With W ≥ 1 the noise acts on the
+first W steps of every movement that follows another in the epoch's sequence (not on the
+first one, which starts where it was demonstrated) and is 0 elsewhere; the white ε_t of
+those steps are the ones drawn without a window. ``noise_hold`` draws one ε per join and
+holds it for the window, a push of ≈ σ_u,j · W · Δt rad, as a join in another order
+displaces the robot from the movement's start. ``imitation.config`` derives σ_u,j from the
+demonstration (``noise_scale``): "speed", c × the RMS target speed of joint j; "joins",
+c × s_j / (W Δt), s_j the RMS jump of joint j from the end of one movement to the start
+of another over every ordered pair — the speed that crosses a join of another order in
+the window, about 0 for dances whose movements begin and end in one pose.
+
 Memory (``memory``, the ``NETWORK_KINDS`` that keep one; all three by default, as in the
 thesis): a network kind not listed is a plain feedforward network, h_t = f(W_in x_t + b_h).
 Its context input is the cleared memory (0) at every step, so W_ctx is neither used nor
@@ -177,6 +191,7 @@ __all__ = [
     "Plant",
     "Scheme",
     "epoch_sigma",
+    "join_window",
     "learning_responsibilities",
     "posterior",
     "responsibilities",
@@ -280,6 +295,10 @@ class ArchitectureSpec:
         (module docstring, "Motor noise"), and its seed; 0: off.
     adaptive_noise
         σ_u per joint from the learner's own error instead (module docstring).
+    noise_sigma, noise_window, noise_hold
+        σ_u,j per joint (rad/s) in place of ``command_noise`` (empty: not used), the
+        steps after each join that get the noise (0: every step) and whether one draw
+        per join is held for them (module docstring, "Motor noise at the joins").
     memory
         The ``NETWORK_KINDS`` that keep their Elman memory; the others are feedforward
         (module docstring, "Memory").
@@ -315,6 +334,9 @@ class ArchitectureSpec:
     command_noise: float = 0.0  # σ_u (rad/s) of the motor noise while learning (0: off)
     adaptive_noise: bool = False  # σ_u,j = the RMS of u_fb,j in the last learning epoch (the learner's error)
     noise_seed: int = 0  # seed of the motor noise (the run's seed)
+    noise_sigma: tuple[float, ...] = ()  # σ_u,j (rad/s) per joint in place of command_noise (empty: not used)
+    noise_window: int = 0  # the noise acts on the first W steps after every join (0: on every step)
+    noise_hold: bool = False  # one draw per join, held for the window (False: white noise)
     memory: tuple[str, ...] = NETWORK_KINDS  # the network kinds with an Elman memory
 
     @property
@@ -348,8 +370,13 @@ class ArchitectureSpec:
         ownership prior its means F (C × n, context-major) and step counts N (C); or none."""
         s = self.scheme
         base = (s.conscience or s.anneal or self.feedback_gain_end is not None or self.ownership > 0
-                or self.command_noise > 0 or self.adaptive_noise)  # the noise needs the epoch count
+                or self.has_noise)  # the noise needs the epoch count
         return (1 + self.n_modules if base else 0) + self.n_ownership + (self.n_joints if self.adaptive_noise else 0)
+
+    @property
+    def has_noise(self) -> bool:
+        """Whether learning epochs add motor noise (module docstring, "Motor noise")."""
+        return self.command_noise > 0 or self.adaptive_noise or any(s > 0 for s in self.noise_sigma)
 
     @property
     def n_ownership(self) -> int:
@@ -836,6 +863,34 @@ def epoch_sigma(spec: ArchitectureSpec, epochs_learnt: float) -> float:
     return spec.sigma + (spec.sigma_start - spec.sigma) * math.exp(-epochs_learnt / spec.sigma_epochs)
 
 
+def join_window(context: np.ndarray, window: int) -> np.ndarray:
+    """Which join each step's motor noise belongs to (module docstring, "Motor noise at the joins").
+
+    Parameters
+    ----------
+    context
+        (T,) the movement of every step.
+    window
+        W: the steps after each change of movement that get the noise.
+
+    Returns
+    -------
+    np.ndarray
+        int64 (T,): k for the first W steps of the movement after the k-th change (a shorter
+        movement's window ends at the next change), −1 elsewhere.
+
+    Examples
+    --------
+    >>> join_window(np.array([0, 0, 0, 1, 1, 1, 1, 2]), 2).tolist()
+    [-1, -1, -1, 0, 0, -1, -1, 1]
+    """
+    context = np.asarray(context)
+    join = np.full(context.shape[0], -1, dtype=np.int64)
+    for k, start in enumerate(np.flatnonzero(context[1:] != context[:-1]) + 1):
+        join[start : start + window] = k
+    return join
+
+
 @numba.njit(cache=True, inline="always")  # inlined: as fast as one long body
 def _predict(w, nets, ip, fp, t, targets, context, prior, log, h_tmp, y_tmp):
     """The priors p_t^i = RP_i(y_t) (or RP_i([y_t, x_t]), or ``prior[t]`` where given) and
@@ -1160,22 +1215,33 @@ class Imitator:
             raise ValueError(f"expected priors of shape {(targets.steps, self.spec.n_modules)}, got {given.shape}")
         self.robot.reset(targets.initial)
         run_epoch(self.weights, self._grad, self._nets, self._ip, fp, scaled, rad, signal, given,
-                  self._motor_noise(targets.steps) if learn else self._no_noise, self._plant, log,
+                  self._motor_noise(targets) if learn else self._no_noise, self._plant, log,
                   bool(learn), bool(feedforward))
         if learn and self.spec.adaptive_noise:  # the next epoch's σ_u,j: this one's RMS of u_fb,j
             self.weights[-self.spec.n_joints:] = np.sqrt(np.mean(log.u_fb[1:] ** 2, axis=0))
         return log
 
-    def _motor_noise(self, steps: int) -> np.ndarray:
-        """ε_t ~ N(0, σ_u²) per step and joint for a learning epoch (``command_noise`` σ_u),
+    def _motor_noise(self, targets: Targets) -> np.ndarray:
+        """ε_t ~ N(0, σ_u²) per step and joint for a learning epoch of ``targets`` (``command_noise``
+        σ_u, or ``noise_sigma`` per joint), on the steps of ``join_window`` when one is set,
         drawn from ``default_rng([noise_seed, epochs learnt])``: the same epoch gets the same
         noise, after a resume too; (0, J) when off."""
-        if self.spec.command_noise <= 0 and not self.spec.adaptive_noise:
+        spec = self.spec
+        if not spec.has_noise:
             return self._no_noise
-        epoch = int(self.weights[self.spec.n_net_params])
-        rng = np.random.default_rng([self.spec.noise_seed, epoch])
-        sigma = self.weights[-self.spec.n_joints:] if self.spec.adaptive_noise else self.spec.command_noise
-        return rng.normal(0.0, 1.0, size=(steps, self.spec.n_joints)) * sigma
+        epoch = int(self.weights[spec.n_net_params])
+        rng = np.random.default_rng([spec.noise_seed, epoch])
+        if spec.adaptive_noise:
+            sigma = self.weights[-spec.n_joints:]
+        else:
+            sigma = np.asarray(spec.noise_sigma) if spec.noise_sigma else spec.command_noise
+        if spec.noise_window <= 0:
+            return rng.normal(0.0, 1.0, size=(targets.steps, spec.n_joints)) * sigma
+        join = join_window(targets.context, spec.noise_window)
+        if spec.noise_hold:
+            draws = rng.normal(0.0, 1.0, size=(int(join.max()) + 1, spec.n_joints))
+            return np.where(join[:, None] >= 0, draws[join], 0.0) * sigma
+        return rng.normal(0.0, 1.0, size=(targets.steps, spec.n_joints)) * sigma * (join >= 0)[:, None]
 
     def recognised_priors(self, settings: RecognitionSettings = DEFAULT_SETTINGS,
                           targets: Targets | None = None) -> np.ndarray:

@@ -46,6 +46,7 @@ __all__ = [
     "CONTEXT_SIGNALS",
     "CURRICULA",
     "LEARNING_MODES",
+    "NOISE_SCALES",
     "TARGET_SOURCES",
     "ArchitectureSection",
     "ExperimentConfig",
@@ -54,6 +55,7 @@ __all__ = [
     "RunSection",
     "TargetsSection",
     "architecture_spec",
+    "derived_noise_sigma",
     "experiment_names",
     "load_config",
     "resolve",
@@ -63,6 +65,8 @@ __all__ = [
 
 TARGET_SOURCES = ("ks", "cheerleader", "angles")
 CONTEXT_SIGNALS = ("movements", "constant")
+#: What ``command_noise`` is (``derived_noise_sigma``).
+NOISE_SCALES = ("rad/s", "speed", "joins")
 #: What each training epoch imitates (``imitation.curriculum``).
 CURRICULA = ("fixed", "shuffled", "sequential")
 MAX_MOVEMENT_STEPS = 100_000
@@ -166,6 +170,45 @@ def derived_ownership(n_joints: int, sigma: float) -> float:
     50.0
     """
     return round(n_joints / (2.0 * sigma * sigma), 6)
+
+
+def derived_noise_sigma(targets: Targets, control_dt: float, a: ArchitectureSection) -> tuple[float, ...]:
+    """σ_u,j per joint of ``noise_scale`` "speed" or "joins" (imitation/architecture.py, "Motor noise at the joins").
+
+    "speed": c · RMS_t |θ'_t,j − θ'_t−1,j| / Δt (θ'_−1 = the initial pose). "joins": c · s_j /
+    (W Δt), s_j the RMS over every ordered pair of distinct movements (a, b) of θ'_start(b),j −
+    θ'_end(a),j, the jump a join of another order asks for, crossed in the W steps of the
+    window. c = ``command_noise``.
+
+    Parameters
+    ----------
+    targets
+        The demonstration.
+    control_dt
+        The control step Δt (s).
+    a
+        The architecture section (``command_noise``, ``noise_scale``, ``noise_window``).
+
+    Returns
+    -------
+    tuple[float, ...]
+        σ_u,j (rad/s) for every joint; empty for "rad/s" (``command_noise`` is σ_u itself)
+        and for "joins" with a single movement (no join).
+    """
+    if a.noise_scale == "rad/s" or a.command_noise == "auto":
+        return ()
+    angles = np.asarray(targets.angles, dtype=np.float64)
+    if a.noise_scale == "speed":
+        steps = np.diff(np.vstack([targets.initial, angles]), axis=0) / control_dt
+        return tuple(float(a.command_noise * v) for v in np.sqrt(np.mean(steps ** 2, axis=0)))
+    cuts = np.flatnonzero(targets.context[1:] != targets.context[:-1]) + 1
+    if cuts.size == 0:
+        return ()
+    starts, ends = angles[np.concatenate([[0], cuts])], angles[np.concatenate([cuts, [angles.shape[0]]]) - 1]
+    jumps = starts[None, :, :] - ends[:, None, :]  # (a, b, J): from the end of a to the start of b
+    distinct = ~np.eye(starts.shape[0], dtype=bool)
+    rms = np.sqrt(np.mean(jumps[distinct] ** 2, axis=0))
+    return tuple(float(a.command_noise * s / (a.noise_window * control_dt)) for s in rms)
 
 
 #: the least M of "auto": the thesis' M = 2 rad/s
@@ -288,6 +331,13 @@ class ArchitectureSection:
     # σ_u (rad/s) of the motor noise added to the robot's command while learning (0: off);
     # "auto": per joint the RMS of the feedback command in the last learning epoch (the learner's error)
     command_noise: float | str = field(default=0.0, metadata=meta(parse=_command_noise, symbol="σ_u"))
+    # what command_noise is: "rad/s" (σ_u itself) | "speed" (c: σ_u,j = c × joint j's RMS target speed)
+    # | "joins" (c: σ_u,j = c × s_j / (W Δt), s_j the RMS jump from one movement's end to another's start)
+    noise_scale: str = field(default="rad/s", metadata=meta(choices=NOISE_SCALES))
+    # W: the noise acts on the first W steps after every change of movement (0: on every step)
+    noise_window: int = field(default=0, metadata=meta(ge=0, le=MAX_MOVEMENT_STEPS))
+    # one draw per join, held for the window: a push of about σ_u,j · W · Δt rad (false: white noise)
+    noise_hold: bool = False
     # the network kinds that keep their Elman memory; the others are feedforward (imitation/architecture.py, "Memory")
     memory: tuple[str, ...] = field(default=NETWORK_KINDS,
                                     metadata=meta(expected="a list of network kinds", check=_network_kinds))
@@ -411,6 +461,7 @@ def _from_data(data: Mapping[str, Any], label: str, text: str | None = None) -> 
     _check_robot(config.robot, fail)
     _check_targets(config.targets, fail)
     _check_nets(config.architecture, len(config.robot.active), fail)
+    _check_noise(config.architecture, fail)
     _check_run(config.run, fail)
     _check_hypotheses(config.hypotheses, fail)
     return config
@@ -512,6 +563,14 @@ def _check_nets(a: ArchitectureSection, joints: int, fail) -> None:
             n_in, n_out = (None, 1) if key == "rp_net" else (2 * joints, joints)
             if shape.n_out != n_out or (n_in is not None and shape.n_in != n_in):
                 fail(f"architecture.{key}", _size_message(value, key, joints, shape.n_in))
+
+
+def _check_noise(a: ArchitectureSection, fail) -> None:
+    if a.command_noise == "auto" and a.noise_scale != "rad/s":
+        fail("architecture.noise_scale", f'must be "rad/s" with command_noise = "auto", got {a.noise_scale!r}')
+    for key, on in (("noise_scale", a.noise_scale == "joins"), ("noise_hold", a.noise_hold)):
+        if on and a.noise_window < 1:
+            fail(f"architecture.{key}", "needs architecture.noise_window >= 1 (the steps after each join)")
 
 
 def _check_run(r: RunSection, fail) -> None:
@@ -686,6 +745,9 @@ def architecture_spec(config: ExperimentConfig, targets: Targets) -> Architectur
         command_noise=0.0 if a.command_noise == "auto" else a.command_noise,
         adaptive_noise=a.command_noise == "auto",
         noise_seed=config.run.seed,
+        noise_sigma=derived_noise_sigma(targets, RobotConfig().control_dt, a),
+        noise_window=a.noise_window,
+        noise_hold=a.noise_hold,
         memory=a.memory,
     )
 
