@@ -137,9 +137,9 @@ those steps are the ones drawn without a window. ``noise_hold`` draws one ε per
 holds it for the window, a push of ≈ σ_u,j · W · Δt rad, as a join in another order
 displaces the robot from the movement's start. ``imitation.config`` derives σ_u,j from the
 demonstration (``noise_scale``): "speed", c × the RMS target speed of joint j; "joins",
-c × s_j / (W Δt), s_j the RMS jump of joint j from the end of one movement to the start
-of another over every ordered pair — the speed that crosses a join of another order in
-the window, about 0 for dances whose movements begin and end in one pose.
+c × s_j / Δt, s_j the RMS jump of joint j from the end of one movement to the start of
+another over every ordered pair (a join of another order; held over W steps, c = 1/W pushes
+the robot that far) — about 0 for dances whose movements begin and end in one pose.
 
 Memory (``memory``, the ``NETWORK_KINDS`` that keep one; all three by default, as in the
 thesis): a network kind not listed is a plain feedforward network, h_t = f(W_in x_t + b_h).

@@ -175,10 +175,11 @@ def derived_ownership(n_joints: int, sigma: float) -> float:
 def derived_noise_sigma(targets: Targets, control_dt: float, a: ArchitectureSection) -> tuple[float, ...]:
     """σ_u,j per joint of ``noise_scale`` "speed" or "joins" (imitation/architecture.py, "Motor noise at the joins").
 
-    "speed": c · RMS_t |θ'_t,j − θ'_t−1,j| / Δt (θ'_−1 = the initial pose). "joins": c · s_j /
-    (W Δt), s_j the RMS over every ordered pair of distinct movements (a, b) of θ'_start(b),j −
-    θ'_end(a),j, the jump a join of another order asks for, crossed in the W steps of the
-    window. c = ``command_noise``.
+    "speed": c · RMS_t |θ'_t,j − θ'_t−1,j| / Δt (θ'_−1 = the initial pose). "joins": c · s_j / Δt,
+    s_j the RMS over every ordered pair of distinct movements (a, b) of θ'_start(b),j −
+    θ'_end(a),j, the jump a join of another order asks for: c is the share of it crossed in
+    one control step (held for a window of W steps, c = 1/W pushes the robot by s_j).
+    c = ``command_noise``.
 
     Parameters
     ----------
@@ -187,7 +188,7 @@ def derived_noise_sigma(targets: Targets, control_dt: float, a: ArchitectureSect
     control_dt
         The control step Δt (s).
     a
-        The architecture section (``command_noise``, ``noise_scale``, ``noise_window``).
+        The architecture section (``command_noise``, ``noise_scale``).
 
     Returns
     -------
@@ -208,7 +209,7 @@ def derived_noise_sigma(targets: Targets, control_dt: float, a: ArchitectureSect
     jumps = starts[None, :, :] - ends[:, None, :]  # (a, b, J): from the end of a to the start of b
     distinct = ~np.eye(starts.shape[0], dtype=bool)
     rms = np.sqrt(np.mean(jumps[distinct] ** 2, axis=0))
-    return tuple(float(a.command_noise * s / (a.noise_window * control_dt)) for s in rms)
+    return tuple(float(a.command_noise * s / control_dt) for s in rms)
 
 
 #: the least M of "auto": the thesis' M = 2 rad/s
@@ -332,7 +333,7 @@ class ArchitectureSection:
     # "auto": per joint the RMS of the feedback command in the last learning epoch (the learner's error)
     command_noise: float | str = field(default=0.0, metadata=meta(parse=_command_noise, symbol="σ_u"))
     # what command_noise is: "rad/s" (σ_u itself) | "speed" (c: σ_u,j = c × joint j's RMS target speed)
-    # | "joins" (c: σ_u,j = c × s_j / (W Δt), s_j the RMS jump from one movement's end to another's start)
+    # | "joins" (c: σ_u,j = c × s_j / Δt, s_j the RMS jump from one movement's end to another's start)
     noise_scale: str = field(default="rad/s", metadata=meta(choices=NOISE_SCALES))
     # W: the noise acts on the first W steps after every change of movement (0: on every step)
     noise_window: int = field(default=0, metadata=meta(ge=0, le=MAX_MOVEMENT_STEPS))
@@ -568,9 +569,8 @@ def _check_nets(a: ArchitectureSection, joints: int, fail) -> None:
 def _check_noise(a: ArchitectureSection, fail) -> None:
     if a.command_noise == "auto" and a.noise_scale != "rad/s":
         fail("architecture.noise_scale", f'must be "rad/s" with command_noise = "auto", got {a.noise_scale!r}')
-    for key, on in (("noise_scale", a.noise_scale == "joins"), ("noise_hold", a.noise_hold)):
-        if on and a.noise_window < 1:
-            fail(f"architecture.{key}", "needs architecture.noise_window >= 1 (the steps after each join)")
+    if a.noise_hold and a.noise_window < 1:
+        fail("architecture.noise_hold", "needs architecture.noise_window >= 1 (the steps after each join)")
 
 
 def _check_run(r: RunSection, fail) -> None:

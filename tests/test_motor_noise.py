@@ -67,13 +67,13 @@ def test_join_noise_leaves_the_robot_alone_until_the_first_join():
 
 
 def test_noise_scales_derived_from_the_demonstration():
-    """"joins": c·s_j / (W Δt) from the jumps between movements (≈ 0 on Ks); "speed": c × the RMS target speed."""
+    """"joins": c·s_j / Δt from the jumps between movements (≈ 0 on Ks); "speed": c × the RMS target speed."""
     targets, _ = _problem()
     config = load_config("ks", ["architecture.command_noise=2", "architecture.noise_scale=joins",
                                 "architecture.noise_window=4"])
     ends, starts = targets.angles[[9, 19, 29]], targets.angles[[0, 10, 20]]
     jumps = np.array([starts[b] - ends[a] for a in range(3) for b in range(3) if a != b])
-    expected = 2 * np.sqrt(np.mean(jumps ** 2, axis=0)) / (4 * 0.05)
+    expected = 2 * np.sqrt(np.mean(jumps ** 2, axis=0)) / 0.05
     np.testing.assert_allclose(derived_noise_sigma(targets, 0.05, config.architecture), expected)
     speed = replace(config.architecture, noise_scale="speed")
     steps = np.diff(np.vstack([targets.initial, targets.angles]), axis=0) / 0.05
@@ -81,12 +81,12 @@ def test_noise_scales_derived_from_the_demonstration():
     ks = load_targets(config)
     spec = architecture_spec(resolve(config, ks), ks)
     assert spec.noise_window == 4 and len(spec.noise_sigma) == 4
-    assert 0 < max(spec.noise_sigma) < 0.1  # Ks' two movements begin and end in one pose: almost no join to cross
+    assert 0 < max(spec.noise_sigma) < 0.5  # Ks' two movements begin and end in one pose: almost no join to cross
 
 
 def test_join_noise_keys_are_checked():
-    """A window is needed for "joins" and `noise_hold`; "auto" has its own scale; the defaults add no noise."""
-    for sets, key in ((["architecture.noise_scale=joins"], "noise_scale"), (["architecture.noise_hold=true"], "noise_hold"),
+    """A window is needed for `noise_hold`; "auto" has its own scale; the defaults add no noise."""
+    for sets, key in ((["architecture.noise_hold=true"], "noise_hold"),
                       (["architecture.command_noise=auto", "architecture.noise_scale=speed"], "noise_scale")):
         with pytest.raises(InputError, match=f"architecture.{key}"):
             load_config("ks", sets)
