@@ -49,6 +49,9 @@ def test_join_noise_is_zero_inside_movements_and_repeats_with_its_seed():
             assert not np.array_equal(eps[10], eps[20])
         else:
             assert not np.array_equal(eps[10], eps[11])
+    alone = replace(targets, context=np.zeros(STEPS, dtype=np.int64))  # one movement: no join, no noise
+    held = replace(spec, noise_hold=True)
+    assert not Imitator(held, Robot(targets.joints), alone, held.init_weights(2))._motor_noise(alone).any()
     windowed, everywhere = (Imitator(s, Robot(targets.joints), targets, s.init_weights(2))._motor_noise(targets)
                             for s in (spec, replace(spec, noise_window=0)))
     assert (everywhere != 0).all()
