@@ -1239,7 +1239,7 @@ class Imitator:
             return rng.normal(0.0, 1.0, size=(targets.steps, spec.n_joints)) * sigma
         join = join_window(targets.context, spec.noise_window)
         if join.max(initial=-1) < 0:  # one movement alone (a sequential curriculum's block): no join
-            return np.zeros((targets.steps, spec.n_joints))
+            return self._no_noise
         if spec.noise_hold:
             draws = rng.normal(0.0, 1.0, size=(int(join.max()) + 1, spec.n_joints))
             return np.where(join[:, None] >= 0, draws[join], 0.0) * sigma

@@ -36,7 +36,7 @@ from sim.joints import JOINT_NAMES, joint
 from sim.robot import RobotConfig
 
 from .architecture import COUPLINGS, LEARNING_MODES, NETWORK_KINDS, RP_INPUTS, VARIANTS, ArchitectureSpec
-from .metrics import HypothesisThresholds
+from .metrics import HypothesisThresholds, change_points
 from .networks import parse_shape
 
 if TYPE_CHECKING:  # the type only: targets are loaded by imitation.targets
@@ -198,11 +198,11 @@ def derived_noise_sigma(targets: Targets, control_dt: float, a: ArchitectureSect
     """
     if a.noise_scale == "rad/s" or a.command_noise == "auto":
         return ()
-    angles = np.asarray(targets.angles, dtype=np.float64)
     if a.noise_scale == "speed":
-        steps = np.diff(np.vstack([targets.initial, angles]), axis=0) / control_dt
+        steps = _step_speeds(targets, control_dt)
         return tuple(float(a.command_noise * v) for v in np.sqrt(np.mean(steps ** 2, axis=0)))
-    cuts = np.flatnonzero(targets.context[1:] != targets.context[:-1]) + 1
+    angles = np.asarray(targets.angles, dtype=np.float64)
+    cuts = change_points(targets.context)
     if cuts.size == 0:
         return ()
     starts, ends = angles[np.concatenate([[0], cuts])], angles[np.concatenate([cuts, [angles.shape[0]]]) - 1]
@@ -243,10 +243,14 @@ def derived_output_gain(targets: Targets, control_dt: float) -> float:
     float
         M in rad/s.
     """
-    path = np.vstack([targets.initial[None, :], targets.angles])
-    speeds = np.abs(np.diff(path, axis=0)) / control_dt
+    speeds = np.abs(_step_speeds(targets, control_dt))
     q = float(np.quantile(speeds, OUTPUT_GAIN_QUANTILE)) if speeds.size else 0.0
     return max(MIN_OUTPUT_GAIN, round(math.ceil(OUTPUT_GAIN_MARGIN * q / 0.05 - 1e-9) * 0.05, 2))
+
+
+def _step_speeds(targets: Targets, control_dt: float) -> np.ndarray:
+    """(θ'_t − θ'_t−1) / Δt per step and joint, θ'_−1 the initial pose (rad/s)."""
+    return np.diff(np.vstack([targets.initial[None, :], targets.angles]), axis=0) / control_dt
 
 
 _NET = meta(check=_net_shape)

@@ -335,8 +335,12 @@ class _DonorModel:
     colw: np.ndarray  # Gaussian distance weight of each coordinate (3 + 3K,)
     cov: np.ndarray  # covariance of the weighted local coordinates (3 + 3K, 3 + 3K)
     seen: np.ndarray  # (markers, frames) presence as read: only those samples are used
-    rigid: bool = True  # False: the regression in the room's frame (no donor frame)
     kind: str = "donor"  # "donor" (local frame), "room" (room frame), "pca" (room frame, low rank)
+
+    @property
+    def rigid(self) -> bool:
+        """Whether the model works in its donors' frame (else in the room's)."""
+        return self.kind == "donor"
 
     def frame_fit(self, positions: np.ndarray, wframes: np.ndarray, wfirst: np.ndarray) -> tuple[_Fit | None, np.ndarray]:
         """Rigid donor frame at each frame of some windows (starting at ``wfirst`` in
@@ -436,15 +440,13 @@ def _fit_donor_model(
     mu = loc.mean(axis=0)
     d = d_all[inputs]
     sigma = 5.0 * max(float(d.min()), 1.0)
-    colw = np.repeat(np.concatenate(([1.0], np.exp(-(d**2) / (2 * sigma**2)))), 3)
-    if low_rank:
-        colw = np.ones_like(colw)
+    colw = np.ones(len(mu)) if low_rank else np.repeat(np.concatenate(([1.0], np.exp(-(d**2) / (2 * sigma**2)))), 3)
     zc = (loc - mu) * colw
     cov = zc.T @ zc / len(zc)
     if low_rank:
         cov = _ppca_covariance(cov)
     return _DonorModel(m, donors, inputs, ref, weight, spread, dist.mean[m, donors], mu, colw, cov,
-                       seen, rigid, "pca" if low_rank else ("donor" if rigid else "room"))
+                       seen, "pca" if low_rank else ("donor" if rigid else "room"))
 
 
 def _ppca_covariance(cov: np.ndarray) -> np.ndarray:
