@@ -2,7 +2,8 @@
 
 Each of n modules holds three Elman networks (``imitation.networks``):
 
-* inverse model   [x_t, x'_t] → u_t^i            (output y ∈ [0,1] mapped to u = M(2y − 1))
+* inverse model   [x_t, x'_t] → u_t^i            (output y ∈ [0,1] mapped to u = M(2y − 1));
+                  or [x_t, v'_t] with ``inverse_input = "change"`` (below)
 * forward model   [x_t, c_t^i] → x̂_{t+1}^i       (c = the command scaled into [0,1], below)
 * resp. predictor  y_t (one-hot context) → p_t^i ∈ [0,1]
 
@@ -141,6 +142,15 @@ c × s_j / Δt, s_j the RMS jump of joint j from the end of one movement to the 
 another over every ordered pair (a join of another order; held over W steps, c = 1/W pushes
 the robot that far) — about 0 for dances whose movements begin and end in one pose.
 
+The change input (``inverse_input = "change"``; "target", the thesis' [x_t, x'_t], by
+default): the inverse models get [x_t, v'_t], v'_t,j = ((θ'_t,j − θ_t,j)/Δt / M + 1)/2 — the
+speed that would reach the target in one control step, in the units of their own output
+(v' = y where u = (θ' − θ)/Δt). It carries what x'_t does (x'_t = x_t + Δt·M(2v' − 1)/span),
+but as the one quantity the command mostly is on velocity servos, the same function of it
+wherever the movement runs, instead of a difference the network must form from two
+absolute postures it has seen only along the trained order. ``imitation.recognition``
+gives the inverse models the same input for the demonstrator's d_t → d_t+1.
+
 Memory (``memory``, the ``NETWORK_KINDS`` that keep one; all three by default, as in the
 thesis): a network kind not listed is a plain feedforward network, h_t = f(W_in x_t + b_h).
 Its context input is the cleared memory (0) at every step, so W_ctx is neither used nor
@@ -179,6 +189,7 @@ from .targets import Targets
 
 __all__ = [
     "COUPLINGS",
+    "INVERSE_INPUTS",
     "LEARNING_MODES",
     "NETWORK_KINDS",
     "RP_INPUTS",
@@ -201,6 +212,8 @@ __all__ = [
 COUPLINGS = ("paired", "efference")
 LEARNING_MODES = ("online", "batch")
 RP_INPUTS = ("context", "context+state")
+#: what the inverse models are given beside x_t: the target x'_t (the thesis) or the change to it
+INVERSE_INPUTS = ("target", "change")
 
 # what the responsibility predictor is trained towards (see the module docstring)
 RPT_LEARNING, RPT_POSTERIOR, RPT_LIKELIHOOD = 0, 1, 2
@@ -238,13 +251,15 @@ IP_RP_TARGET, IP_CONSCIENCE, IP_ANNEAL, IP_TEMPORAL, IP_RP_STATE, IP_BATCH, IP_S
 IP_FADE = 11
 IP_MEMORY = 12  # ip[IP_MEMORY + kind] = 1 when networks of that kind keep their Elman memory
 IP_OWNERSHIP = 15  # offset in w of the ownership means F (C × n) and step counts N (C), or −1 (off)
-N_IP = 16
+IP_INV_INPUT = 16
+N_IP = 17
 # float parameters of the kernel (fp[...])
 FP_K, FP_M, FP_SIGMA, FP_P, FP_RATE_FWD, FP_RATE_INV, FP_RATE_RP = 0, 1, 2, 3, 4, 5, 6
 FP_BALANCE, FP_USAGE_RATE, FP_SIGMA_START, FP_SIGMA_EPOCHS, FP_SWITCH = 7, 8, 9, 10, 11
 FP_K_END, FP_K_EPOCHS = 12, 13
 FP_OWNERSHIP = 14
-N_FP = 15
+FP_DT = 15
+N_FP = 16
 
 #: action-generation modes of the architecture itself (``Imitator.imitate``): name →
 #: (feedback controller on, predictors given the context)
@@ -325,6 +340,8 @@ class ArchitectureSpec:
     init_std: float = 0.2
     learning: str = "online"  # "online" (after every step) | "batch" (after every epoch)
     rp_input: str = "context"  # "context" (y_t) | "context+state" ([y_t, x_t])
+    inverse_input: str = "target"  # "target" ([x_t, x'_t]) | "change" ([x_t, v'_t]; module docstring)
+    control_dt: float = 0.05  # Δt (s) of one control step (the change input's scale)
     balance: float = 0.5  # β of the conscience
     usage_rate: float = 0.01  # η: per-step rate of the usage average f
     sigma_start: float = 0.5  # σ_0 of the annealing
@@ -445,6 +462,8 @@ class ArchitectureSpec:
         unknown = set(self.memory) - set(NETWORK_KINDS)
         if unknown:
             raise ValueError(f"unknown network kinds {sorted(unknown)}; kinds are {', '.join(NETWORK_KINDS)}")
+        if self.inverse_input not in INVERSE_INPUTS:
+            raise ValueError(f"unknown inverse input {self.inverse_input!r}; one of {', '.join(INVERSE_INPUTS)}")
         s = self.scheme
         ip = np.zeros(N_IP, dtype=np.int64)
         ip[IP_MODULES] = self.n_modules
@@ -462,6 +481,7 @@ class ArchitectureSpec:
         ip[IP_OWNERSHIP] = self.n_net_params + 1 + self.n_modules if self.ownership > 0 else -1
         for kind, name in enumerate(NETWORK_KINDS):
             ip[IP_MEMORY + kind] = int(name in self.memory)
+        ip[IP_INV_INPUT] = INVERSE_INPUTS.index(self.inverse_input)
         return ip
 
     def fparams(self) -> np.ndarray:
@@ -488,6 +508,7 @@ class ArchitectureSpec:
         fp[FP_K_END] = self.feedback_gain if self.feedback_gain_end is None else self.feedback_gain_end
         fp[FP_K_EPOCHS] = self.feedback_epochs
         fp[FP_OWNERSHIP] = self.ownership
+        fp[FP_DT] = self.control_dt
         return fp
 
 
@@ -892,9 +913,9 @@ def join_window(context: np.ndarray, window: int) -> np.ndarray:
 
 
 @numba.njit(cache=True, inline="always")  # inlined: as fast as one long body
-def _predict(w, nets, ip, fp, t, targets, context, prior, log, h_tmp, y_tmp):
+def _predict(w, nets, ip, fp, t, targets, targets_rad, context, prior, log, h_tmp, y_tmp):
     """The priors p_t^i = RP_i(y_t) (or RP_i([y_t, x_t]), or ``prior[t]`` where given) and
-    commands u_t^i = M(2·INV_i([x_t, x'_t]) − 1)."""
+    commands u_t^i = M(2·INV_i([x_t, x'_t]) − 1) (or [x_t, v'_t], ``inverse_input = "change"``)."""
     n, nj, nc = ip[IP_MODULES], ip[IP_JOINTS], context.shape[1]
     M = fp[FP_M]
     x_t = log.x[t]
@@ -908,7 +929,11 @@ def _predict(w, nets, ip, fp, t, targets, context, prior, log, h_tmp, y_tmp):
     for i in range(n):
         k = 3 * i + INV
         log.inputs[k, t, :nj] = x_t
-        log.inputs[k, t, nj : 2 * nj] = targets[t]
+        if ip[IP_INV_INPUT]:  # "change": v'_t = (θ'_t − θ_t)/Δt in the output's units
+            for j in range(nj):
+                log.inputs[k, t, nj + j] = ((targets_rad[t, j] - log.theta[t, j]) / fp[FP_DT] / M + 1.0) / 2.0
+        else:
+            log.inputs[k, t, nj : 2 * nj] = targets[t]
         _activate(w, nets, k, t, ip[IP_MEMORY + INV], log, h_tmp, y_tmp)
         for j in range(nj):
             log.u_mod[t, i, j] = M * (2.0 * y_tmp[j] - 1.0)
@@ -1031,7 +1056,7 @@ def run_epoch(w, g, nets, ip, fp, targets, targets_rad, context, prior, noise, p
         log.x[0, j] = (log.theta[0, j] - plant.lower[j]) / plant.span[j]
         log.u_fb[0, j] = 0.0  # u_fb,0 = 0
     for t in range(targets.shape[0]):
-        _predict(w, nets, ip, fp, t, targets, context, prior, log, h_tmp, y_tmp)
+        _predict(w, nets, ip, fp, t, targets, targets_rad, context, prior, log, h_tmp, y_tmp)
         c = _context_of(context[t]) if ip[IP_OWNERSHIP] >= 0 else -1  # y_t's context, for the ownership prior
         _command(w, ip, fp, t, sigma, feedforward, c, context.shape[1], log, log_prior, ones, lik)
         _forward_models(w, nets, ip, fp, t, log, h_tmp, y_tmp)
@@ -1091,6 +1116,8 @@ class Imitator:
     def __init__(self, spec: ArchitectureSpec, robot: Robot, targets: Targets, weights: np.ndarray):
         if weights.shape != (spec.n_params,):
             raise ValueError(f"expected {spec.n_params} weights, got shape {weights.shape}")
+        if spec.control_dt != robot.control_dt:
+            raise ValueError(f"the spec's control_dt {spec.control_dt} s is not the robot's {robot.control_dt} s")
         self.spec, self.robot, self.targets = spec, robot, targets
         self.weights = np.ascontiguousarray(weights, dtype=np.float64)
         self._grad = np.zeros_like(self.weights)
@@ -1280,7 +1307,7 @@ class Imitator:
         demo = np.vstack([self.robot.scale(targets.initial)[None, :], scaled])
         memory = (NETWORK_KINDS[FWD] in self.spec.memory, NETWORK_KINDS[INV] in self.spec.memory)
         return module_evidence(self.weights, self._nets, self.spec.output_gain, demo, self._plant.span,
-                               self.robot.control_dt, memory)
+                               self.robot.control_dt, memory, self.spec.inverse_input == "change")
 
     def imitate(self, mode: str, targets: Targets | None = None) -> EpochLog:
         """One action-generation epoch (learning off) in one of ``TEST_MODES``.

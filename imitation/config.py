@@ -35,7 +35,15 @@ from dance.core.typed_toml import FieldError, Meta, Wording, describe, load, met
 from sim.joints import JOINT_NAMES, joint
 from sim.robot import RobotConfig
 
-from .architecture import COUPLINGS, LEARNING_MODES, NETWORK_KINDS, RP_INPUTS, VARIANTS, ArchitectureSpec
+from .architecture import (
+    COUPLINGS,
+    INVERSE_INPUTS,
+    LEARNING_MODES,
+    NETWORK_KINDS,
+    RP_INPUTS,
+    VARIANTS,
+    ArchitectureSpec,
+)
 from .metrics import HypothesisThresholds, change_points
 from .networks import parse_shape
 
@@ -319,6 +327,9 @@ class ArchitectureSection:
     # variants (imitation/architecture.py): which scheme, and its parameters (used by the variants named)
     # "context" (thesis) | "context+state": the predictors also see x_t
     rp_input: str = field(default="context", metadata=meta(choices=RP_INPUTS))
+    # what the inverse models see beside x_t: "target" (x'_t, the thesis) | "change" (the speed
+    # (θ'_t − θ_t)/Δt that reaches it in one step, in the output's units; imitation/architecture.py)
+    inverse_input: str = field(default="target", metadata=meta(choices=INVERSE_INPUTS))
     # β, strength of the usage-balancing conscience (conscience, anneal, hmm)
     balance: float = field(default=0.5, metadata=meta(ge=0, le=10, symbol="β"))
     # η, per-step rate of each module's usage average (conscience, anneal, hmm)
@@ -740,6 +751,8 @@ def architecture_spec(config: ExperimentConfig, targets: Targets) -> Architectur
         init_std=a.init_std,
         learning=a.learning,
         rp_input=a.rp_input,
+        inverse_input=a.inverse_input,
+        control_dt=RobotConfig().control_dt,
         balance=a.balance,
         usage_rate=a.usage_rate,
         sigma_start=a.sigma_start,

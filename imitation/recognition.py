@@ -103,7 +103,7 @@ def _cosine(dot, sq_a, sq_b):
 
 
 @numba.njit(cache=True)
-def _evidence(w, nets, memory, output_gain, demo, span, dt, fwd_sq, inv_sq, fwd_cos, inv_cos):
+def _evidence(w, nets, memory, output_gain, demo, span, dt, fwd_sq, inv_sq, fwd_cos, inv_cos, change):
     """Every module's squared errors and cosines at every step (module docstring)."""
     steps, nj = demo.shape[0] - 1, demo.shape[1]
     n = nets.shape[0] // 3
@@ -119,7 +119,10 @@ def _evidence(w, nets, memory, output_gain, demo, span, dt, fwd_sq, inv_sq, fwd_
         for t in range(steps):
             for j in range(nj):
                 x[j] = demo[t, j]
-                x[nj + j] = demo[t + 1, j]
+                if change:  # the inverse model's "change" input v' (imitation.architecture)
+                    x[nj + j] = ((demo[t + 1, j] - demo[t, j]) * span[j] / dt / output_gain + 1.0) / 2.0
+                else:
+                    x[nj + j] = demo[t + 1, j]
             elman_forward(w, nets[ki, 0], nets[ki, 1], nets[ki, 2], nets[ki, 3], x, hi, hi_new, y)
             s_u, uv, uu, vv = 0.0, 0.0, 0.0, 0.0
             for j in range(nj):
@@ -165,7 +168,8 @@ def _weigh_by_direction(sq: np.ndarray, cos: np.ndarray, winner: np.ndarray) -> 
 
 
 def module_evidence(weights: np.ndarray, nets: np.ndarray, output_gain: float, demo: np.ndarray,
-                    span: np.ndarray, dt: float, memory: tuple[bool, bool] = (True, True)) -> tuple[np.ndarray, np.ndarray]:
+                    span: np.ndarray, dt: float, memory: tuple[bool, bool] = (True, True),
+                    change: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Every module's forward and inverse errors along a demonstration.
 
     Parameters
@@ -185,6 +189,9 @@ def module_evidence(weights: np.ndarray, nets: np.ndarray, output_gain: float, d
         The control step (s).
     memory
         Whether the forward and the inverse models keep their Elman memory.
+    change
+        Whether the inverse models take the change v' = (d_t+1 − d_t)·span/dt, scaled
+        into the output's range, instead of d_t+1 (``inverse_input = "change"``).
 
     Returns
     -------
@@ -196,7 +203,8 @@ def module_evidence(weights: np.ndarray, nets: np.ndarray, output_gain: float, d
     fwd_sq, inv_sq, fwd_cos, inv_cos = (np.zeros((steps, n)) for _ in range(4))
     _evidence(np.ascontiguousarray(weights, dtype=np.float64), nets, np.array(memory, dtype=np.bool_),
               float(output_gain), np.ascontiguousarray(demo, dtype=np.float64),
-              np.ascontiguousarray(span, dtype=np.float64), float(dt), fwd_sq, inv_sq, fwd_cos, inv_cos)
+              np.ascontiguousarray(span, dtype=np.float64), float(dt), fwd_sq, inv_sq, fwd_cos, inv_cos,
+              change)
     winner = (fwd_sq * inv_sq).argmin(axis=1)  # by size alone: whose direction ρ is judged on
     return _weigh_by_direction(fwd_sq, fwd_cos, winner), _weigh_by_direction(inv_sq, inv_cos, winner)
 
