@@ -73,11 +73,11 @@ def test_recognition_gives_the_inverse_models_the_same_input():
 
 
 def test_inverse_input_in_the_configs():
-    """Unknown values are refused naming the key; the thesis' target input is the default, "change" is set by `--set`."""
+    """Unknown values are refused naming the key; the shipped experiments use the change, the *-thesis ones the target."""
     with pytest.raises(InputError, match="architecture.inverse_input"):
         load_config("ks", ["architecture.inverse_input=velocity"])
-    for name, sets, expected in (("ks", [], "target"), ("ks-thesis", [], "target"),
-                                 ("ks", ["architecture.inverse_input=change"], "change")):
+    for name, sets, expected in (("ks", [], "change"), ("cheerleader", [], "change"), ("ks-thesis", [], "target"),
+                                 ("cheerleader-thesis", [], "target"), ("ks", ["architecture.inverse_input=target"], "target")):
         config = load_config(name, sets)
         targets = load_targets(config)
         spec = architecture_spec(resolve(config, targets), targets)

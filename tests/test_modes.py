@@ -113,8 +113,10 @@ def test_epoch_arguments_leave_training_bit_identical(ks_run):
     plain = [a.copy() for a in plain]
     w1 = run.imitator.weights.copy()
     run.imitator.weights[:] = w0
-    explicit = run.imitator.epoch(learn=True, feedback_gain=run.spec.feedback_gain,
-                                  context=run.targets.context_signal())
+    given = {"context": run.targets.context_signal()}
+    if run.spec.feedback_gain_end is None:  # with the feedback fade an explicit K is a different epoch (no fade)
+        given["feedback_gain"] = run.spec.feedback_gain
+    explicit = run.imitator.epoch(learn=True, **given)
     for a, b in zip(plain, explicit):
         np.testing.assert_array_equal(a, b)
     np.testing.assert_array_equal(run.imitator.weights, w1)

@@ -88,10 +88,12 @@ def test_noise_scales_derived_from_the_demonstration():
 
 
 def test_join_noise_keys_are_checked():
-    """A window is needed for `noise_hold`; "auto" has its own scale; the defaults add no noise."""
+    """A window is needed for `noise_hold`; "auto" has its own scale; the thesis adds no noise, the shipped Ks almost none."""
     for sets, key in ((["architecture.noise_hold=true"], "noise_hold"),
                       (["architecture.command_noise=auto", "architecture.noise_scale=speed"], "noise_scale")):
         with pytest.raises(InputError, match=f"architecture.{key}"):
             load_config("ks", sets)
-    config = load_config("ks")
+    config = load_config("ks-thesis")
     assert derived_noise_sigma(load_targets(config), 0.05, config.architecture) == ()
+    shipped = load_config("ks")  # the joins-sized noise: almost none on Ks, whose movements begin and end in one pose
+    assert 0 < max(derived_noise_sigma(load_targets(shipped), 0.05, shipped.architecture)) < 0.05

@@ -282,6 +282,7 @@ def test_adaptive_motor_noise_is_the_learners_last_error():
     assert (sigma > 0).all()
     twin = Imitator(quiet, Robot(targets.joints), targets, spec.init_weights(1)[:quiet.n_params])
     np.testing.assert_array_equal(first.theta, twin.epoch(learn=True).theta)  # epoch 0: σ = 0, no noise
-    assert load_config("ks", ["architecture.command_noise=auto"]).architecture.command_noise == "auto"
+    auto = load_config("ks", ["architecture.command_noise=auto", "architecture.noise_scale=rad/s"])
+    assert auto.architecture.command_noise == "auto"
     with pytest.raises(InputError, match='or "auto"'):
         load_config("ks", ["architecture.command_noise=loud"])
