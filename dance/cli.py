@@ -244,7 +244,7 @@ def train(experiment: str | None, epochs: int | None, seed: int | None, out: Pat
               help="Watch the run's own movements in another order, drawn with SEED.")
 @click.option("--switch-prob", type=click.FloatRange(min=0.0, max=1.0, min_open=True), default=0.3, show_default=True,
               help="α: probability per step that another module takes over.")
-@click.option("--sharpness", type=click.FloatRange(min=0.0, min_open=True), default=4.0, show_default=True,
+@click.option("--sharpness", type=click.FloatRange(min=0.0, min_open=True), default=2.0, show_default=True,
               help="κ: power of the error in the likelihood (e + ε)^-κ.")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None, metavar="DIR",
               help="Where to write  [default: RUN_DIR]")

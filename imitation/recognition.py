@@ -46,7 +46,8 @@ imitator is given at step t, so recognition is causal, as the imitator needs it 
 The direction's form and the defaults of α and κ were chosen by the mean of NMI and
 boundary F1 over the shipped runs of Ks, the cheerleader and YMCA, trained and reordered
 sequences (docs/results.md, "Recognition without the label"); they are not fitted to one
-dance.
+dance. κ was chosen again (4 → 2, the same grid and groups) when the shipped settings changed
+to the inverse models' change input and the joins-sized motor noise.
 
 The architecture uses it when it acts without the label (``Imitator.recognised_priors``,
 ``Imitator.imitate("no_context")``): the recognised λ replaces the predictors' priors p in
@@ -82,7 +83,7 @@ class RecognitionSettings:
     """
 
     switch_prob: float = 0.3
-    sharpness: float = 4.0
+    sharpness: float = 2.0
 
     def __post_init__(self) -> None:
         if not 0.0 < self.switch_prob <= 1.0:
