@@ -354,6 +354,11 @@ class ArchitectureSection:
     noise_window: int = field(default=0, metadata=meta(ge=0, le=MAX_MOVEMENT_STEPS))
     # one draw per join, held for the window: a push of about σ_u,j · W · Δt rad (false: white noise)
     noise_hold: bool = False
+    # motor babbling before imitation (imitation/babble.py): passes over the robot's random goal-directed
+    # movements from which every inverse model learns the plant's inverse (0: none, the thesis)
+    babble_epochs: int = field(default=0, metadata=meta(ge=0, le=1000))
+    # how many babbling sequences, each as long as the demonstration
+    babble_sequences: int = field(default=20, metadata=meta(ge=1, le=1000))
     # the network kinds that keep their Elman memory; the others are feedforward (imitation/architecture.py, "Memory")
     memory: tuple[str, ...] = field(default=NETWORK_KINDS,
                                     metadata=meta(expected="a list of network kinds", check=_network_kinds))

@@ -72,6 +72,7 @@ from dance.core.rrd import close_rrd, open_rrd
 
 from .architecture import EpochLog, Imitator
 from .curriculum import movement_order, movement_segments, reorder_targets
+from .loop_gain import loop_gains
 from .metrics import context_assignment, detail_hypotheses, epoch_mode_numbers, tuned_feedback, tuned_ratio
 from .recording import log_epoch_steps, robot_drawings, style_step_series
 from .rundir import EvalMovement, EvalRecognition, EvalReference, EvalReport, ModeNumbers, RunDir, metric_columns
@@ -149,6 +150,9 @@ class Evaluation:
                          + ("" if m.feedback_gain is None else f"; K {m.feedback_gain:g} 1/s"))
         if r.tuned_feedback_ratio is not None:
             lines.append(f"  each with its best K: imitator / feedback controller alone = {r.tuned_feedback_ratio:.3f}")
+        if r.loop_gain:
+            lines.append("  inverse models' loop gain du/dv* (feedforward, median; 1: an offset is removed in one step): "
+                         + ", ".join(f"{j} {g:.2f}" for j, g in r.loop_gain.items()))
         files = [RunDir.EVAL_JSON, RunDir.EVAL_DETAIL] + ([RunDir.EVAL_RRD] if r.files.get("recording") else [])
         lines.append(f"  wrote {self.dir}/ ({', '.join(files)})")
         return lines
@@ -255,6 +259,12 @@ def evaluate_modes(run: Run, seed: int = 0) -> dict[str, ModeNumbers]:
     return out
 
 
+def _loop_gain(run: Run) -> dict[str, float]:
+    """Per joint, the median loop gain of the inverse models over the trained order without feedback."""
+    gains = np.median(loop_gains(run.imitator, run.imitator.imitate("feedforward")), axis=0)
+    return {joint: float(g) for joint, g in zip(run.targets.joints, gains)}
+
+
 def evaluate(run_dir: str | Path, epochs: int = 1, shuffle: bool = False, seed: int | None = None,
              rrd: bool = True) -> Evaluation:
     """`dance run`: the trained run imitates with learning off; writes eval.json and its files.
@@ -332,6 +342,7 @@ def evaluate(run_dir: str | Path, epochs: int = 1, shuffle: bool = False, seed: 
         modes=modes,
         tuned_feedback_ratio=tuned_ratio(modes["feedback_tuned"].tracking_mae_deg,
                                          modes["feedback_only_tuned"].tracking_mae_deg),
+        loop_gain=_loop_gain(run),
     )
     buf = io.BytesIO()
     pq.write_table(table, buf, compression="zstd")

@@ -265,6 +265,9 @@ class EvalReport(EpochHypotheses):
     #: modes ``feedback_tuned`` / ``feedback_only_tuned`` tracking error: the imitator against
     #: the feedback controller alone, each with its best K; None without the modes
     tuned_feedback_ratio: float | None = None
+    #: per joint, the inverse models' loop gain ∂u/∂v* (``imitation.loop_gain``): its median over
+    #: the trained order's feedforward epoch; None in an eval.json written without it
+    loop_gain: dict[str, float] | None = None
 
 
 @dataclass(frozen=True)

@@ -64,6 +64,7 @@ from dance.core.rrd import Sink
 from sim.robot import Robot
 
 from .architecture import FWD, INV, RP, ArchitectureSpec, EpochLog, Imitator, epoch_sigma, run_epoch
+from .babble import babble
 from .config import ExperimentConfig, architecture_spec, load_config, resolve, resolve_curriculum, to_toml
 from .curriculum import (
     FORGETTING_MODES,
@@ -89,6 +90,7 @@ __all__ = [
     "epoch_metrics",
     "feedback_ratio",
     "load_run",
+    "new_imitator",
     "resume",
     "summarise",
     "train",
@@ -445,6 +447,7 @@ def train(
             if config.run.curriculum == "sequential" and spec.n_modules > 1 and spec.ownership <= 0:
                 print(SEQUENTIAL_NOTE, file=sys.stderr, flush=True)
         imitator = Imitator(spec, robot, targets, spec.init_weights(config.run.seed))
+        _babble(imitator, config)
         baseline = _feedback_only_mae(imitator)
         metrics = np.zeros((config.run.epochs, len(metric_columns(spec.n_modules)) - 1))
         run = Run(files.path, config, spec, targets, imitator, 0, metrics, baseline,
@@ -467,6 +470,37 @@ COMPILING_NOTE = "compiling the training kernels (once per install, about 40 s).
 #: What a sequential run without the ownership prior says at its start (docs/results.md, "The ownership prior")
 SEQUENTIAL_NOTE = ("note: movements in sequence without the ownership prior: a new movement overwrites a learnt "
                    "module (--set architecture.ownership=auto --set architecture.balance=0 keeps them apart)")
+
+
+def new_imitator(config: ExperimentConfig) -> Imitator:
+    """The architecture of ``config`` bound to its robot and targets, with its initial weights.
+
+    Parameters
+    ----------
+    config
+        The experiment (``imitation.config.load_config``).
+
+    Returns
+    -------
+    Imitator
+        Weights ``spec.init_weights(config.run.seed)``, before any babbling or learning.
+
+    Raises
+    ------
+    InputError
+        When the targets cannot be read or the config does not fit them.
+    """
+    robot = _robot_for(config)
+    targets = load_targets(config, robot)
+    config = resolve_curriculum(resolve(config, targets), len(movement_segments(targets.context)))
+    spec = architecture_spec(config, targets)
+    return Imitator(spec, robot, targets, spec.init_weights(config.run.seed))
+
+
+def _babble(imitator: Imitator, config: ExperimentConfig) -> None:
+    """Motor babbling before the first epoch, when ``[architecture] babble_epochs`` asks for it (well under a second)."""
+    a = config.architecture
+    babble(imitator, a.babble_epochs, a.babble_sequences, config.run.seed)
 
 
 def _say_if_compiling() -> None:

@@ -48,6 +48,9 @@ def test_summary_and_eval_json_have_the_modes(ks_run):
     # the feedback mode is the plain evaluation; the summary's numbers are the same epochs'
     assert modes["feedback"].tracking_mae_deg == pytest.approx(result.report.tracking_mae_deg)
     assert modes["feedforward"].tracking_mae_deg == pytest.approx(summary["tracking_feedforward_deg"])
+    # the inverse models' loop gain per joint, read back; babbled (shipped ks) they close the loop
+    gains = RunDir(ks_run).read_evaluation().loop_gain
+    assert sorted(gains) == sorted(load_config("ks").robot.active) and all(0.05 < g < 3 for g in gains.values()), gains
     assert modes["no_context"].nmi_winner_context == pytest.approx(summary["nmi_no_context"])
     table = modes_table(None, RunDir(ks_run).read_evaluation())
     assert table[0].startswith("modes, learning off") and any(line.startswith("shuffled_feedforward") for line in table)

@@ -164,8 +164,12 @@ def test_train_ymca_runs_no_other_stage(tmp_path, monkeypatch):
 
 
 def test_learning_reduces_the_feedback_ratio_ks(tmp_path):
-    """The shipped Ks config, 1000 epochs (a quarter of the thesis' 4000): feedback falls, tracking improves."""
-    config = load_config("ks", ["run.rrd=false", "run.detail_every=100000"], epochs=1000)
+    """The shipped Ks config, 1000 epochs (a quarter of the thesis' 4000): feedback falls, tracking improves.
+
+    Without the motor babbling, which would give the inverse models most of their skill before epoch 0.
+    """
+    config = load_config("ks", ["run.rrd=false", "run.detail_every=100000", "architecture.babble_epochs=0"],
+                         epochs=1000)
     s = train(config, tmp_path / "run", progress=False).summary
     assert s.feedback_ratio_first10 > 0.8
     assert s.feedback_ratio_fall > 3.0
@@ -224,7 +228,7 @@ def test_refuses_an_existing_run_directory(tmp_path):
     ("architecture.inverse_net=8-4", "IN-HIDDEN-OUT"),
     ("architecture.coupling=mosaic", "paired, efference"),
     ("architecture.variant=magic", "must be one of thesis"),
-    ("architecture.nope=1", "unknown key 'architecture.nope'; allowed in architecture: balance, bptt_depth"),
+    ("architecture.nope=1", "unknown key 'architecture.nope'; allowed in architecture: babble_epochs, babble_sequences, balance"),
     ("nope.x=1", "unknown key 'nope.x'"),
     ("run.epochs=-3", "epochs must be from 1 to 1000000"),
     ("architecture.forward_net=8-5000-4", "at most 1024 hidden nodes"),
