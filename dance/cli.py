@@ -306,7 +306,8 @@ def run_command(run_dir: Path, epochs: int, shuffle_movements: bool, seed: int |
     with its own context, starting from the pose where the first of them began; a
     movement is recognised when the module that wins it is the one winning it in the
     trained order. Writes RUN_DIR/eval.json (metrics and hypotheses as in summary.json,
-    movement order, recognition), eval/epoch_eval.parquet and eval.rrd (open with `rerun`).
+    movement order, recognition, the test modes, the inverse models' loop gain per joint),
+    eval/epoch_eval.parquet and eval.rrd (open with `rerun`).
     """
     from imitation.evaluate import evaluate
 
