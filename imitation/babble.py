@@ -34,7 +34,7 @@ import numba
 import numpy as np
 
 from .architecture import INV, NETWORK_KINDS, Imitator
-from .networks import sigmoid
+from .networks import elman_backward, elman_forward
 
 __all__ = ["GOAL_STEPS", "BabbleReport", "babble", "babble_movements"]
 
@@ -104,61 +104,37 @@ def babble_movements(robot, initial: np.ndarray, lower: np.ndarray, upper: np.nd
 
 @numba.njit(cache=True)
 def _learn(w, off, n_in, n_hid, n_out, inputs, targets, rate, epochs, memory):
-    """Online gradient steps of one Elman network on sequences; the RMS output error before the first and after the last."""
-    wi = off
-    wc = wi + n_hid * n_in
-    bh = wc + n_hid * n_hid
-    wo = bh + n_hid
-    bo = wo + n_out * n_hid
-    h_prev = np.zeros(n_hid)
-    h = np.zeros(n_hid)
+    """Online steps of (5.6), one step back, for one Elman network on sequences (``networks``'
+    forward and backward passes); the RMS output error before the first pass and after the last."""
+    steps = inputs.shape[1]
+    hs = np.zeros((steps + 1, n_hid))  # hs[0] the cleared memory, hs[t + 1] step t's activation
+    pair = np.zeros((2, n_hid))  # a network without memory: step t alone, its context 0
+    g = np.zeros(w.shape[0])
     y = np.zeros(n_out)
-    d_o = np.zeros(n_out)
+    err = np.zeros(n_out)
     d_h = np.zeros(n_hid)
+    d_prev = np.zeros(n_hid)
     errors = np.zeros(epochs + 1)
     for e in range(epochs + 1):
-        total, count = 0.0, 0
-        learn = e < epochs
+        total = 0.0
         for s in range(inputs.shape[0]):
-            h_prev[:] = 0.0
-            for t in range(inputs.shape[1]):
-                x = inputs[s, t]
-                for j in range(n_hid):
-                    z = w[bh + j]
-                    for k in range(n_in):
-                        z += w[wi + j * n_in + k] * x[k]
-                    if memory:
-                        for k in range(n_hid):
-                            z += w[wc + j * n_hid + k] * h_prev[k]
-                    h[j] = sigmoid(z)
+            for t in range(steps):
+                elman_forward(w, off, n_in, n_hid, n_out, inputs[s, t], hs[t] if memory else hs[0], hs[t + 1], y)
                 for o in range(n_out):
-                    z = w[bo + o]
-                    for j in range(n_hid):
-                        z += w[wo + o * n_hid + j] * h[j]
-                    y[o] = sigmoid(z)
-                    err = targets[s, t, o] - y[o]
-                    total += err * err
-                    d_o[o] = err * y[o] * (1.0 - y[o])
-                count += n_out
-                if learn:
-                    for j in range(n_hid):
-                        g = 0.0
-                        for o in range(n_out):
-                            g += w[wo + o * n_hid + j] * d_o[o]
-                        d_h[j] = g * h[j] * (1.0 - h[j])
-                    for o in range(n_out):
-                        for j in range(n_hid):
-                            w[wo + o * n_hid + j] += rate * d_o[o] * h[j]
-                        w[bo + o] += rate * d_o[o]
-                    for j in range(n_hid):
-                        for k in range(n_in):
-                            w[wi + j * n_in + k] += rate * d_h[j] * x[k]
-                        if memory:
-                            for k in range(n_hid):
-                                w[wc + j * n_hid + k] += rate * d_h[j] * h_prev[k]
-                        w[bh + j] += rate * d_h[j]
-                h_prev[:] = h
-        errors[e] = math.sqrt(total / max(count, 1))
+                    err[o] = targets[s, t, o] - y[o]
+                    total += err[o] * err[o]
+                if e == epochs:
+                    continue
+                if memory:
+                    elman_backward(w, g, off, n_in, n_hid, n_out, inputs[s], hs, t, 1, y, err, rate, d_h, d_prev)
+                else:
+                    pair[1] = hs[t + 1]
+                    elman_backward(w, g, off, n_in, n_hid, n_out, inputs[s, t:t + 1], pair, 0, 1, y, err, rate,
+                                   d_h, d_prev)
+                for i in range(off, off + n_hid * (n_in + n_hid + 1) + n_out * (n_hid + 1)):
+                    w[i] += g[i]
+                    g[i] = 0.0
+        errors[e] = math.sqrt(total / max(inputs.shape[0] * steps * n_out, 1))
     return errors[0], errors[epochs]
 
 
