@@ -51,13 +51,14 @@ from dance.core.files import atomic_write_text, safe_name
 from sim.robot import Robot
 
 from .analysis import analyze, overview_figures
-from .architecture import VARIANT_SCHEMES, VARIANTS, Imitator
-from .config import _SECTIONS, ExperimentConfig, architecture_spec, load_config, resolve
+from .architecture import VARIANT_SCHEMES, VARIANTS
+from .config import _SECTIONS, ExperimentConfig, load_config, resolve
 from .engine import RaySession, check_same_settings, make_task, run_state, run_tasks
 from .metrics import FEEDBACK_GAINS, tuned_feedback
 from .networks import parse_shape
 from .rundir import RunDir, flatten_summary
 from .targets import Targets, load_targets
+from .trainer import new_imitator
 
 __all__ = ["FEEDBACK_GAINS", "METRICS", "CompareResult", "RunSpec", "compare", "controller_baselines",
            "one_module_item", "parse_items", "plan", "report_markdown"]
@@ -290,11 +291,8 @@ def controller_baselines(experiment: str, sets: Sequence[str] = ()) -> list[dict
         settings, ``tracking_mae_deg``, ``tracking_max_deg``, ``feedback_share`` (1: the
         command is all feedback) and ``feedback_gain``.
     """
-    config = load_config(experiment, sets)
-    targets = load_targets(config)
-    config = resolve(config, targets)
-    spec = architecture_spec(config, targets)
-    imitator = Imitator(spec, Robot(config.robot.active, config.robot.fixed), targets, spec.init_weights(0))
+    imitator = new_imitator(load_config(experiment, sets))  # the modules stay off: the weights do not matter
+    targets, spec = imitator.targets, imitator.spec
     best, alone = tuned_feedback(imitator, targets, feedforward=False)
     clipped = _tracking(targets, _p_controller(targets, imitator.robot, spec.output_gain))
     rows = []

@@ -12,6 +12,7 @@ from conftest import REPO
 
 from imitation.architecture import FWD, INV, RP
 from imitation.networks import NetShape, n_params
+from imitation.targets import Targets
 from mocap.angles import angles_stage
 from mocap.ingest import ingest
 from sim.joints import joint
@@ -90,3 +91,11 @@ def joint_chain(q: dict[str, np.ndarray], names: list[str]) -> np.ndarray:
     for n in names:
         R = R @ rotations_about(joint(n).axis, q[n])
     return R
+
+
+def two_joint_targets(steps: int) -> Targets:
+    """A toy demonstration for the right arm: two smooth joint angles, two movements of half the steps each."""
+    t = np.arange(steps)
+    angles = np.stack([-0.5 + 0.4 * np.sin(t / 5.0), 0.6 + 0.3 * np.sin(t / 3.0)], axis=1)
+    context = np.repeat(np.array([0, 1], dtype=np.int64), [steps // 2, steps - steps // 2])
+    return Targets("toy", ("r_shoulder_x", "r_elbow_x"), angles, angles[0].copy(), context, ("a", "b"))

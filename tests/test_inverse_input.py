@@ -6,6 +6,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from _helpers import two_joint_targets
 
 from dance.core.errors import InputError
 from imitation.architecture import INV, ArchitectureSpec, Imitator
@@ -20,11 +21,7 @@ DT = 0.05
 
 
 def _problem() -> tuple[Targets, ArchitectureSpec]:
-    joints = ("r_shoulder_x", "r_elbow_x")
-    t = np.arange(STEPS)
-    angles = np.stack([-0.5 + 0.4 * np.sin(t / 5.0), 0.6 + 0.3 * np.sin(t / 3.0)], axis=1)
-    context = np.array([0] * 10 + [1] * 10, dtype=np.int64)
-    targets = Targets("toy", joints, angles, angles[0].copy(), context, ("a", "b"))
+    targets = two_joint_targets(STEPS)
     spec = ArchitectureSpec(
         n_modules=2, n_joints=2, n_contexts=2, forward=NetShape(4, 3, 2), inverse=NetShape(4, 3, 2),
         rp=NetShape(2, 2, 1), variant="anneal", feedback_gain=3.0, output_gain=2.5, rate_forward=0.3,
