@@ -151,6 +151,13 @@ wherever the movement runs, instead of a difference the network must form from t
 absolute postures it has seen only along the trained order. ``imitation.recognition``
 gives the inverse models the same input for the demonstrator's d_t → d_t+1.
 
+Headroom (``output_headroom`` H, 1 by default — the thesis): the inverse models' outputs span
+±H·M, u^i = H·M(2y − 1), and each module's command is clipped to ±M, the range of the
+commands; their error is u_fb/(2HM). With H > 1 a command at the limit M lies at
+y = (1 + 1/H)/2 (0.9 for H = 1.25), inside the sigmoid's range, rather than at its
+asymptote, which a small network never reaches: at a join that asks more than M the
+modules then command M, as a servo at its limit does.
+
 Memory (``memory``, the ``NETWORK_KINDS`` that keep one; all three by default, as in the
 thesis): a network kind not listed is a plain feedforward network, h_t = f(W_in x_t + b_h).
 Its context input is the cleared memory (0) at every step, so W_ctx is neither used nor
@@ -259,7 +266,8 @@ FP_BALANCE, FP_USAGE_RATE, FP_SIGMA_START, FP_SIGMA_EPOCHS, FP_SWITCH = 7, 8, 9,
 FP_K_END, FP_K_EPOCHS = 12, 13
 FP_OWNERSHIP = 14
 FP_DT = 15
-N_FP = 16
+FP_HEADROOM = 16
+N_FP = 17
 
 #: action-generation modes of the architecture itself (``Imitator.imitate``): name →
 #: (feedback controller on, predictors given the context)
@@ -329,6 +337,7 @@ class ArchitectureSpec:
     variant: str = "thesis"
     feedback_gain: float = 2.0  # K, 1/s
     output_gain: float = 2.0  # M, rad/s
+    output_headroom: float = 1.0  # H: the inverse outputs span ±H·M, each module's command clipped to ±M
     feedback_gain_end: float | None = None  # K_end of the feedback fade (None: no fade)
     feedback_epochs: float = 1000.0  # τ_K of the fade, in epochs
     sigma: float = 0.2
@@ -509,6 +518,7 @@ class ArchitectureSpec:
         fp[FP_K_EPOCHS] = self.feedback_epochs
         fp[FP_OWNERSHIP] = self.ownership
         fp[FP_DT] = self.control_dt
+        fp[FP_HEADROOM] = self.output_headroom
         return fp
 
 
@@ -786,9 +796,9 @@ def _learn(w, g, nets, ip, fp, t, targets_rad, log, err, d_h, d_prev, lik, pair)
         # under the feedback fade the error keeps the full K: K(θ'_t − θ_{t+1})/2M
         for j in range(nj):
             if ip[IP_FADE]:
-                err[j] = fp[FP_K] * (targets_rad[t, j] - log.theta[t + 1, j]) / (2.0 * M)
+                err[j] = fp[FP_K] * (targets_rad[t, j] - log.theta[t + 1, j]) / (2.0 * M * fp[FP_HEADROOM])
             else:
-                err[j] = log.u_fb[t + 1, j] / (2.0 * M)
+                err[j] = log.u_fb[t + 1, j] / (2.0 * M * fp[FP_HEADROOM])
         _backprop(w, g, nets, 3 * i + INV, t, depth, ip[IP_MEMORY + INV], log, err, fp[FP_RATE_INV] * lam_l[i],
                   d_h, d_prev, pair)
         # responsibility predictor, not multiplied by λ again: thesis λ̃^i − p^i;
@@ -935,8 +945,8 @@ def _predict(w, nets, ip, fp, t, targets, targets_rad, context, prior, log, h_tm
         else:
             log.inputs[k, t, nj : 2 * nj] = targets[t]
         _activate(w, nets, k, t, ip[IP_MEMORY + INV], log, h_tmp, y_tmp)
-        for j in range(nj):
-            log.u_mod[t, i, j] = M * (2.0 * y_tmp[j] - 1.0)
+        for j in range(nj):  # ±H·M, clipped to the command range ±M (H = 1: the thesis' M(2y − 1))
+            log.u_mod[t, i, j] = min(max(M * fp[FP_HEADROOM] * (2.0 * y_tmp[j] - 1.0), -M), M)
 
 
 @numba.njit(cache=True, inline="always")  # inlined: as fast as one long body
@@ -1307,7 +1317,7 @@ class Imitator:
         demo = np.vstack([self.robot.scale(targets.initial)[None, :], scaled])
         memory = (NETWORK_KINDS[FWD] in self.spec.memory, NETWORK_KINDS[INV] in self.spec.memory)
         return module_evidence(self.weights, self._nets, self.spec.output_gain, demo, self._plant.span,
-                               self.robot.control_dt, memory, self.spec.inverse_input == "change")
+                               self.robot.control_dt, memory, self.spec.inverse_input == "change", self.spec.output_headroom)
 
     def imitate(self, mode: str, targets: Targets | None = None) -> EpochLog:
         """One action-generation epoch (learning off) in one of ``TEST_MODES``.

@@ -189,7 +189,7 @@ def babble(imitator: Imitator, epochs: int, sequences: int, seed: int) -> Babble
     else:
         seen = ((theta[:, 1:] - theta[:, :-1]) / robot.control_dt / speed + 1.0) / 2.0
     inputs = np.ascontiguousarray(np.concatenate([x[:, :-1], seen], axis=2))
-    wanted = np.ascontiguousarray((command / speed + 1.0) / 2.0)
+    wanted = np.ascontiguousarray((command / (speed * spec.output_headroom) + 1.0) / 2.0)
     memory = NETWORK_KINDS[INV] in spec.memory
     nets = spec.net_table()
     before, after = [], []

@@ -306,6 +306,9 @@ class ArchitectureSection:
     feedback_gain: float = field(default=2.0, metadata=meta(ge=0))  # K (1/s): u_fb = K(θ' − θ)
     # M (rad/s): inverse outputs span [−M, M]; "auto": from the targets' fastest speed (derived_output_gain)
     output_gain: float | str = field(default="auto", metadata=meta(parse=_output_gain, symbol="M"))
+    # H: the inverse models' outputs span ±H·M and each module's command is clipped to ±M, so
+    # the commands ±M lie inside the sigmoid's range, not at its asymptotes (1: the thesis)
+    output_headroom: float = field(default=1.0, metadata=meta(ge=1, le=4, symbol="H"))
     # K_end (1/s): K applied to the robot fades from feedback_gain to this (None: no fade); the
     # inverse models' error keeps feedback_gain (imitation/architecture.py, "Feedback fade")
     feedback_gain_end: float | None = field(default=None, metadata=meta(ge=0))
@@ -747,6 +750,7 @@ def architecture_spec(config: ExperimentConfig, targets: Targets) -> Architectur
         feedback_gain_end=a.feedback_gain_end,
         feedback_epochs=a.feedback_epochs,
         output_gain=a.output_gain,
+        output_headroom=a.output_headroom,
         sigma=a.sigma,
         error_proportion=a.error_proportion,
         rate_forward=a.learning_rate_forward,

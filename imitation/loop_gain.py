@@ -43,6 +43,7 @@ def loop_gains(imitator: Imitator, log: EpochLog) -> np.ndarray:
     change = spec.inverse_input == "change"
     # du/dy = 2M; dy/dinput from the network; dinput/dv*: 1/(2M) (change) or Δt/span (target)
     to_gain = np.full(nj, 1.0) if change else 2.0 * spec.output_gain * imitator.robot.control_dt / imitator._plant.span
+    to_gain = to_gain * spec.output_headroom  # du/dy = 2HM; 0 where the command is clipped to ±M
     memory = NETWORK_KINDS[INV] in spec.memory
     gains = np.empty((steps, nj))
     for t in range(steps):
@@ -57,5 +58,6 @@ def loop_gains(imitator: Imitator, log: EpochLog) -> np.ndarray:
             xm[nj + j] -= STEP
             elman_forward(w, off, n_in, n_hid, n_out, xp, h_prev, h, up)
             elman_forward(w, off, n_in, n_hid, n_out, xm, h_prev, h, down)
-            gains[t, j] = (up[j] - down[j]) / (2 * STEP) * to_gain[j]
+            clipped = spec.output_headroom > 1.0 and abs(log.u_mod[t, k // 3, j]) >= spec.output_gain
+            gains[t, j] = 0.0 if clipped else (up[j] - down[j]) / (2 * STEP) * to_gain[j]
     return gains

@@ -104,7 +104,7 @@ def _cosine(dot, sq_a, sq_b):
 
 
 @numba.njit(cache=True)
-def _evidence(w, nets, memory, output_gain, demo, span, dt, fwd_sq, inv_sq, fwd_cos, inv_cos, change):
+def _evidence(w, nets, memory, output_gain, demo, span, dt, fwd_sq, inv_sq, fwd_cos, inv_cos, change, headroom):
     """Every module's squared errors and cosines at every step (module docstring)."""
     steps, nj = demo.shape[0] - 1, demo.shape[1]
     n = nets.shape[0] // 3
@@ -128,7 +128,7 @@ def _evidence(w, nets, memory, output_gain, demo, span, dt, fwd_sq, inv_sq, fwd_
             s_u, uv, uu, vv = 0.0, 0.0, 0.0, 0.0
             for j in range(nj):
                 v = (demo[t + 1, j] - demo[t, j]) * span[j] / dt
-                u = output_gain * (2.0 * y[j] - 1.0)
+                u = min(max(headroom * output_gain * (2.0 * y[j] - 1.0), -output_gain), output_gain)
                 s_u += (u - v) * (u - v)
                 uv += u * v
                 uu += u * u
@@ -170,7 +170,7 @@ def _weigh_by_direction(sq: np.ndarray, cos: np.ndarray, winner: np.ndarray) -> 
 
 def module_evidence(weights: np.ndarray, nets: np.ndarray, output_gain: float, demo: np.ndarray,
                     span: np.ndarray, dt: float, memory: tuple[bool, bool] = (True, True),
-                    change: bool = False) -> tuple[np.ndarray, np.ndarray]:
+                    change: bool = False, headroom: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """Every module's forward and inverse errors along a demonstration.
 
     Parameters
@@ -193,6 +193,8 @@ def module_evidence(weights: np.ndarray, nets: np.ndarray, output_gain: float, d
     change
         Whether the inverse models take the change v' = (d_t+1 − d_t)·span/dt, scaled
         into the output's range, instead of d_t+1 (``inverse_input = "change"``).
+    headroom
+        H of ``output_headroom``: the commands are H·M(2y − 1) clipped to ±M.
 
     Returns
     -------
@@ -205,7 +207,7 @@ def module_evidence(weights: np.ndarray, nets: np.ndarray, output_gain: float, d
     _evidence(np.ascontiguousarray(weights, dtype=np.float64), nets, np.array(memory, dtype=np.bool_),
               float(output_gain), np.ascontiguousarray(demo, dtype=np.float64),
               np.ascontiguousarray(span, dtype=np.float64), float(dt), fwd_sq, inv_sq, fwd_cos, inv_cos,
-              change)
+              change, float(headroom))
     winner = (fwd_sq * inv_sq).argmin(axis=1)  # by size alone: whose direction ρ is judged on
     return _weigh_by_direction(fwd_sq, fwd_cos, winner), _weigh_by_direction(inv_sq, inv_cos, winner)
 

@@ -109,13 +109,13 @@ def test_training_babbles_before_its_first_epoch(tmp_path):
     assert babbled < 0.5 * from_scratch, (babbled, from_scratch)
 
 
-@pytest.mark.parametrize("inverse_input", ["change", "target"])
-def test_loop_gain_is_the_commands_answer_to_a_moved_target(inverse_input):
+@pytest.mark.parametrize("inverse_input,headroom", [("change", 1.0), ("target", 1.0), ("change", 1.5)])
+def test_loop_gain_is_the_commands_answer_to_a_moved_target(inverse_input, headroom):
     """∂u/∂v* as `loop_gains` computes it is what the real epoch's command does when one target moves."""
     from imitation.loop_gain import loop_gains
 
     targets, spec = _problem(inverse_input)
-    spec = replace(spec, n_modules=1)  # λ = 1: the command is the one module's
+    spec = replace(spec, n_modules=1, output_headroom=headroom)  # λ = 1: the command is the one module's
     imitator = Imitator(spec, Robot(targets.joints), targets, spec.init_weights(2))
     log = imitator.imitate("feedforward")
     gains, u = loop_gains(imitator, log), log.u.copy()
@@ -138,3 +138,31 @@ def test_babbling_raises_the_loop_gain_towards_one():
     after = np.median(loop_gains(imitator, imitator.imitate("feedforward")), axis=0)
     assert np.all((after > 0.25) & (after < 2.5)), after
     assert np.all(np.abs(before) < 0.5 * after), (before, after)
+
+
+def test_headroom_lets_a_module_saturate_and_keeps_its_commands_in_range():
+    """With H > 1 a babbled inverse model reaches ±M inside the sigmoid's range at a jump; never beyond ±M."""
+    targets, spec = _problem()
+    half = STEPS // 2
+    jumped = targets.angles.copy()
+    jumped[half:] = targets.angles[: STEPS - half]  # back to the start: +0.24 rad on joint 0, 4.9 rad/s > M
+    peaks = {}
+    for headroom in (1.0, 1.5):
+        h_spec = replace(spec, output_headroom=headroom)
+        imitator = Imitator(h_spec, Robot(targets.joints), targets, h_spec.init_weights(0))
+        babble(imitator, epochs=20, sequences=20, seed=0)
+        log = imitator.imitate("feedforward", replace(targets, angles=jumped))
+        assert np.abs(log.u_mod).max() <= spec.output_gain + 1e-12
+        peaks[headroom] = log.u[half, 0]
+    assert peaks[1.5] > 0.99 * spec.output_gain, peaks  # at the limit, as a servo would be
+    assert peaks[1.0] < 0.95 * spec.output_gain, peaks  # the sigmoid's asymptote is not reached
+
+
+def test_headroom_one_is_the_thesis_command():
+    targets, spec = _problem()
+    w = spec.init_weights(3)
+    logs = [Imitator(s, Robot(targets.joints), targets, w.copy()).imitate("feedforward").u.copy()
+            for s in (spec, replace(spec, output_headroom=1.0))]
+    np.testing.assert_array_equal(*logs)
+    with pytest.raises(InputError, match="output_headroom"):
+        load_config("ks", ["architecture.output_headroom=0.5"])
