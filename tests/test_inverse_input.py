@@ -58,7 +58,7 @@ def test_recognition_gives_the_inverse_models_the_same_input():
     results = []
     for change in (True, False):
         sq = [np.zeros((STEPS, 2)) for _ in range(4)]
-        _evidence(imitator.weights, nets, np.array([True, True]), spec.output_gain, demo, span, DT, *sq, change)
+        _evidence(imitator.weights, nets, np.array([True, True]), spec.output_gain, demo, span, DT, *sq, change, 1.0)
         results.append(sq[1])  # the inverse models' squared errors
         # step 0 of module 0 by hand (memories start cleared)
         second = ((demo[1] - demo[0]) * span / DT / spec.output_gain + 1) / 2 if change else demo[1]
