@@ -158,6 +158,15 @@ y = (1 + 1/H)/2 (0.9 for H = 1.25), inside the sigmoid's range, rather than at i
 asymptote, which a small network never reaches: at a join that asks more than M the
 modules then command M, as a servo at its limit does.
 
+Direct weights (``inverse_skip``, off by default — the thesis): each inverse model gets one
+weight s_j per joint from its change input v'_j straight to its output j,
+y_j = σ(net_j + s_j (v'_j − 1/2)), stored after the networks' weights (0 at the start) and
+learnt with them by the same rule (Δs_j = δ λ̃ e_j y_j (1 − y_j)(v'_j − 1/2)). A velocity
+servo's inverse is mostly that diagonal — the command for joint j is about the speed asked
+of joint j — and without it a module of a few hidden units must carry it through units that
+every joint shares: at a join that asks 10 × M of one joint, that joint's input saturates them
+and the other joints' commands collapse (docs/results.md, "Where the modules lose a join").
+
 Memory (``memory``, the ``NETWORK_KINDS`` that keep one; all three by default, as in the
 thesis): a network kind not listed is a plain feedforward network, h_t = f(W_in x_t + b_h).
 Its context input is the cleared memory (0) at every step, so W_ctx is neither used nor
@@ -190,7 +199,7 @@ from numba.extending import intrinsic
 from dance.core.compat_mujoco import data_address, mj_step_address, model_address
 from sim.robot import Robot
 
-from .networks import NetShape, elman_backward, elman_forward, n_params
+from .networks import NetShape, add_direct, elman_backward, elman_forward, n_params
 from .recognition import DEFAULT_SETTINGS, RecognitionSettings, filter_responsibilities, module_evidence
 from .targets import Targets
 
@@ -259,7 +268,8 @@ IP_FADE = 11
 IP_MEMORY = 12  # ip[IP_MEMORY + kind] = 1 when networks of that kind keep their Elman memory
 IP_OWNERSHIP = 15  # offset in w of the ownership means F (C × n) and step counts N (C), or −1 (off)
 IP_INV_INPUT = 16
-N_IP = 17
+IP_SKIP = 17
+N_IP = 18
 # float parameters of the kernel (fp[...])
 FP_K, FP_M, FP_SIGMA, FP_P, FP_RATE_FWD, FP_RATE_INV, FP_RATE_RP = 0, 1, 2, 3, 4, 5, 6
 FP_BALANCE, FP_USAGE_RATE, FP_SIGMA_START, FP_SIGMA_EPOCHS, FP_SWITCH = 7, 8, 9, 10, 11
@@ -337,6 +347,7 @@ class ArchitectureSpec:
     variant: str = "thesis"
     feedback_gain: float = 2.0  # K, 1/s
     output_gain: float = 2.0  # M, rad/s
+    inverse_skip: bool = False  # the inverse models' direct weights v'_j → y_j (module docstring)
     output_headroom: float = 1.0  # H: the inverse outputs span ±H·M, each module's command clipped to ±M
     feedback_gain_end: float | None = None  # K_end of the feedback fade (None: no fade)
     feedback_epochs: float = 1000.0  # τ_K of the fade, in epochs
@@ -388,7 +399,12 @@ class ArchitectureSpec:
     @property
     def n_net_params(self) -> int:
         """Weights and biases of all networks (the start of the weight vector)."""
-        return self.n_modules * sum(n_params(self.shape(k)) for k in (FWD, INV, RP))
+        return self.n_modules * sum(n_params(self.shape(k)) for k in (FWD, INV, RP)) + self.n_skip
+
+    @property
+    def n_skip(self) -> int:
+        """The inverse models' direct weights v'_j → y_j (``inverse_skip``), after the networks."""
+        return self.n_modules * self.n_joints if self.inverse_skip else 0
 
     @property
     def n_state(self) -> int:
@@ -450,6 +466,8 @@ class ArchitectureSpec:
         """
         rng = np.random.default_rng(seed)
         w = rng.normal(0.0, self.init_std, size=self.n_net_params)
+        if self.n_skip:
+            w[self.n_net_params - self.n_skip:] = 0.0
         if self.n_state:
             w = np.concatenate([w, [0.0], np.full(self.n_modules, 1.0 / self.n_modules), np.zeros(self.n_ownership),
                                 np.zeros(self.n_joints if self.adaptive_noise else 0)])
@@ -473,6 +491,8 @@ class ArchitectureSpec:
             raise ValueError(f"unknown network kinds {sorted(unknown)}; kinds are {', '.join(NETWORK_KINDS)}")
         if self.inverse_input not in INVERSE_INPUTS:
             raise ValueError(f"unknown inverse input {self.inverse_input!r}; one of {', '.join(INVERSE_INPUTS)}")
+        if self.inverse_skip and self.inverse_input != "change":
+            raise ValueError("inverse_skip needs the change input")
         s = self.scheme
         ip = np.zeros(N_IP, dtype=np.int64)
         ip[IP_MODULES] = self.n_modules
@@ -491,6 +511,7 @@ class ArchitectureSpec:
         for kind, name in enumerate(NETWORK_KINDS):
             ip[IP_MEMORY + kind] = int(name in self.memory)
         ip[IP_INV_INPUT] = INVERSE_INPUTS.index(self.inverse_input)
+        ip[IP_SKIP] = self.n_net_params - self.n_skip if self.n_skip else -1
         return ip
 
     def fparams(self) -> np.ndarray:
@@ -801,6 +822,12 @@ def _learn(w, g, nets, ip, fp, t, targets_rad, log, err, d_h, d_prev, lik, pair)
                 err[j] = log.u_fb[t + 1, j] / (2.0 * M * fp[FP_HEADROOM])
         _backprop(w, g, nets, 3 * i + INV, t, depth, ip[IP_MEMORY + INV], log, err, fp[FP_RATE_INV] * lam_l[i],
                   d_h, d_prev, pair)
+        if ip[IP_SKIP] >= 0:
+            ki = 3 * i + INV
+            for j in range(nj):
+                yo = log.outputs[ki, t, j]
+                g[ip[IP_SKIP] + i * nj + j] += (fp[FP_RATE_INV] * lam_l[i] * err[j] * yo * (1.0 - yo)
+                                                * (log.inputs[ki, t, nj + j] - 0.5))
         # responsibility predictor, not multiplied by λ again: thesis λ̃^i − p^i;
         # posterior λ^i − p^i; likelihood l^i/Σl − p^i
         if rp_target == RPT_POSTERIOR:
@@ -945,6 +972,10 @@ def _predict(w, nets, ip, fp, t, targets, targets_rad, context, prior, log, h_tm
         else:
             log.inputs[k, t, nj : 2 * nj] = targets[t]
         _activate(w, nets, k, t, ip[IP_MEMORY + INV], log, h_tmp, y_tmp)
+        if ip[IP_SKIP] >= 0:  # y_j = σ(net_j + s_j (v'_j − 1/2))
+            add_direct(w, ip[IP_SKIP] + i * nj, log.inputs[k, t], nj, y_tmp, nj)
+            for j in range(nj):
+                log.outputs[k, t, j] = y_tmp[j]
         for j in range(nj):  # ±H·M, clipped to the command range ±M (H = 1: the thesis' M(2y − 1))
             log.u_mod[t, i, j] = min(max(M * fp[FP_HEADROOM] * (2.0 * y_tmp[j] - 1.0), -M), M)
 
@@ -1317,7 +1348,8 @@ class Imitator:
         demo = np.vstack([self.robot.scale(targets.initial)[None, :], scaled])
         memory = (NETWORK_KINDS[FWD] in self.spec.memory, NETWORK_KINDS[INV] in self.spec.memory)
         return module_evidence(self.weights, self._nets, self.spec.output_gain, demo, self._plant.span,
-                               self.robot.control_dt, memory, self.spec.inverse_input == "change", self.spec.output_headroom)
+                               self.robot.control_dt, memory, self.spec.inverse_input == "change", self.spec.output_headroom,
+                               self.spec.n_net_params - self.spec.n_skip if self.spec.n_skip else -1)
 
     def imitate(self, mode: str, targets: Targets | None = None) -> EpochLog:
         """One action-generation epoch (learning off) in one of ``TEST_MODES``.

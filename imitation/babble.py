@@ -34,7 +34,7 @@ import numba
 import numpy as np
 
 from .architecture import INV, NETWORK_KINDS, Imitator
-from .networks import elman_backward, elman_forward
+from .networks import add_direct, elman_backward, elman_forward
 
 __all__ = ["GOAL_STEPS", "BabbleReport", "babble", "babble_movements"]
 
@@ -103,7 +103,7 @@ def babble_movements(robot, initial: np.ndarray, lower: np.ndarray, upper: np.nd
 
 
 @numba.njit(cache=True)
-def _learn(w, off, n_in, n_hid, n_out, inputs, targets, rate, epochs, memory):
+def _learn(w, off, n_in, n_hid, n_out, inputs, targets, rate, epochs, memory, skip):
     """Online steps of (5.6), one step back, for one Elman network on sequences (``networks``'
     forward and backward passes); the RMS output error before the first pass and after the last."""
     steps = inputs.shape[1]
@@ -120,6 +120,8 @@ def _learn(w, off, n_in, n_hid, n_out, inputs, targets, rate, epochs, memory):
         for s in range(inputs.shape[0]):
             for t in range(steps):
                 elman_forward(w, off, n_in, n_hid, n_out, inputs[s, t], hs[t] if memory else hs[0], hs[t + 1], y)
+                if skip >= 0:  # the inverse models' direct weights (architecture ``inverse_skip``)
+                    add_direct(w, skip, inputs[s, t], n_out, y, n_out)
                 for o in range(n_out):
                     err[o] = targets[s, t, o] - y[o]
                     total += err[o] * err[o]
@@ -134,6 +136,9 @@ def _learn(w, off, n_in, n_hid, n_out, inputs, targets, rate, epochs, memory):
                 for i in range(off, off + n_hid * (n_in + n_hid + 1) + n_out * (n_hid + 1)):
                     w[i] += g[i]
                     g[i] = 0.0
+                if skip >= 0:
+                    for o in range(n_out):
+                        w[skip + o] += rate * err[o] * y[o] * (1.0 - y[o]) * (inputs[s, t, n_out + o] - 0.5)
         errors[e] = math.sqrt(total / max(inputs.shape[0] * steps * n_out, 1))
     return errors[0], errors[epochs]
 
@@ -195,7 +200,8 @@ def babble(imitator: Imitator, epochs: int, sequences: int, seed: int) -> Babble
     before, after = [], []
     for i in range(spec.n_modules):
         off, n_in, n_hid, n_out = (int(v) for v in nets[3 * i + INV])
-        b, a = _learn(imitator.weights, off, n_in, n_hid, n_out, inputs, wanted, spec.rate_inverse, epochs, memory)
+        skip = spec.n_net_params - spec.n_skip + i * spec.n_joints if spec.n_skip else -1
+        b, a = _learn(imitator.weights, off, n_in, n_hid, n_out, inputs, wanted, spec.rate_inverse, epochs, memory, skip)
         before.append(float(b))
         after.append(float(a))
     robot.reset(targets.initial)

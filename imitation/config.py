@@ -309,6 +309,9 @@ class ArchitectureSection:
     # H: the inverse models' outputs span ±H·M and each module's command is clipped to ±M, so
     # the commands ±M lie inside the sigmoid's range, not at its asymptotes (1: the thesis)
     output_headroom: float = field(default=1.0, metadata=meta(ge=1, le=4, symbol="H"))
+    # a direct weight from each joint's change input to its inverse output, beside the hidden
+    # units (imitation/architecture.py, "Direct weights"); false: the thesis' networks
+    inverse_skip: bool = False
     # K_end (1/s): K applied to the robot fades from feedback_gain to this (None: no fade); the
     # inverse models' error keeps feedback_gain (imitation/architecture.py, "Feedback fade")
     feedback_gain_end: float | None = field(default=None, metadata=meta(ge=0))
@@ -587,6 +590,9 @@ def _check_nets(a: ArchitectureSection, joints: int, fail) -> None:
             n_in, n_out = (None, 1) if key == "rp_net" else (2 * joints, joints)
             if shape.n_out != n_out or (n_in is not None and shape.n_in != n_in):
                 fail(f"architecture.{key}", _size_message(value, key, joints, shape.n_in))
+    if a.inverse_skip and a.inverse_input == "target":
+        fail("architecture.inverse_skip", 'needs inverse_input = "change": the direct weights carry the speed asked '
+                                          "of each joint, which the target posture is not")
 
 
 def _check_noise(a: ArchitectureSection, fail) -> None:
@@ -751,6 +757,7 @@ def architecture_spec(config: ExperimentConfig, targets: Targets) -> Architectur
         feedback_epochs=a.feedback_epochs,
         output_gain=a.output_gain,
         output_headroom=a.output_headroom,
+        inverse_skip=a.inverse_skip,
         sigma=a.sigma,
         error_proportion=a.error_proportion,
         rate_forward=a.learning_rate_forward,

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from .architecture import INV, NETWORK_KINDS, EpochLog, Imitator
-from .networks import elman_forward
+from .networks import add_direct, elman_forward
 
 __all__ = ["loop_gains"]
 
@@ -58,6 +58,10 @@ def loop_gains(imitator: Imitator, log: EpochLog) -> np.ndarray:
             xm[nj + j] -= STEP
             elman_forward(w, off, n_in, n_hid, n_out, xp, h_prev, h, up)
             elman_forward(w, off, n_in, n_hid, n_out, xm, h_prev, h, down)
+            if spec.n_skip:  # the direct weights v'_j → y_j (``inverse_skip``)
+                skip = spec.n_net_params - spec.n_skip + (k // 3) * nj
+                add_direct(w, skip, xp, nj, up, nj)
+                add_direct(w, skip, xm, nj, down, nj)
             clipped = spec.output_headroom > 1.0 and abs(log.u_mod[t, k // 3, j]) >= spec.output_gain
             gains[t, j] = 0.0 if clipped else (up[j] - down[j]) / (2 * STEP) * to_gain[j]
     return gains

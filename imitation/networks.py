@@ -34,6 +34,7 @@ from dance.core.compat_numba import ensure_disk_cache
 
 __all__ = [
     "NetShape",
+    "add_direct",
     "elman_backward",
     "elman_forward",
     "n_params",
@@ -240,3 +241,16 @@ def elman_backward(w, g, off, n_in, n_hid, n_out, xs, hs, t, depth, y, err, scal
         for m in range(n_hid):
             d_h[m] = d_prev[m]
         s -= 1
+
+
+@numba.njit(cache=True)
+def add_direct(w, off, x, first, y, n):
+    """Direct input → output weights (``inverse_skip``): y_o ← σ(net_o + w[off + o] (x[first + o] − 1/2)), o < n.
+
+    ``net_o`` is recovered from y_o = σ(net_o) (clamped to 1e-15 of 0 and 1), so the network's
+    forward pass stays as it is; x − 1/2 is 0 for the change input's zero speed.
+    """
+    for o in range(n):
+        yo = min(max(y[o], 1e-15), 1.0 - 1e-15)
+        z = math.log(yo / (1.0 - yo)) + w[off + o] * (x[first + o] - 0.5)
+        y[o] = 1.0 / (1.0 + math.exp(-z))

@@ -61,7 +61,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from .networks import elman_forward
+from .networks import add_direct, elman_forward
 
 __all__ = ["DEFAULT_SETTINGS", "RecognitionSettings", "filter_responsibilities", "module_evidence"]
 
@@ -104,7 +104,7 @@ def _cosine(dot, sq_a, sq_b):
 
 
 @numba.njit(cache=True)
-def _evidence(w, nets, memory, output_gain, demo, span, dt, fwd_sq, inv_sq, fwd_cos, inv_cos, change, headroom):
+def _evidence(w, nets, memory, output_gain, demo, span, dt, fwd_sq, inv_sq, fwd_cos, inv_cos, change, headroom, skip):
     """Every module's squared errors and cosines at every step (module docstring)."""
     steps, nj = demo.shape[0] - 1, demo.shape[1]
     n = nets.shape[0] // 3
@@ -125,6 +125,8 @@ def _evidence(w, nets, memory, output_gain, demo, span, dt, fwd_sq, inv_sq, fwd_
                 else:
                     x[nj + j] = demo[t + 1, j]
             elman_forward(w, nets[ki, 0], nets[ki, 1], nets[ki, 2], nets[ki, 3], x, hi, hi_new, y)
+            if skip >= 0:  # the direct weights v'_j → y_j (architecture ``inverse_skip``)
+                add_direct(w, skip + i * nj, x, nj, y, nj)
             s_u, uv, uu, vv = 0.0, 0.0, 0.0, 0.0
             for j in range(nj):
                 v = (demo[t + 1, j] - demo[t, j]) * span[j] / dt
@@ -170,7 +172,7 @@ def _weigh_by_direction(sq: np.ndarray, cos: np.ndarray, winner: np.ndarray) -> 
 
 def module_evidence(weights: np.ndarray, nets: np.ndarray, output_gain: float, demo: np.ndarray,
                     span: np.ndarray, dt: float, memory: tuple[bool, bool] = (True, True),
-                    change: bool = False, headroom: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+                    change: bool = False, headroom: float = 1.0, skip: int = -1) -> tuple[np.ndarray, np.ndarray]:
     """Every module's forward and inverse errors along a demonstration.
 
     Parameters
@@ -195,6 +197,9 @@ def module_evidence(weights: np.ndarray, nets: np.ndarray, output_gain: float, d
         into the output's range, instead of d_t+1 (``inverse_input = "change"``).
     headroom
         H of ``output_headroom``: the commands are H·M(2y − 1) clipped to ±M.
+    skip
+        Where the inverse models' direct weights start in ``weights`` (``inverse_skip``;
+        module i's J weights at ``skip + i·J``), −1 without them.
 
     Returns
     -------
@@ -207,7 +212,7 @@ def module_evidence(weights: np.ndarray, nets: np.ndarray, output_gain: float, d
     _evidence(np.ascontiguousarray(weights, dtype=np.float64), nets, np.array(memory, dtype=np.bool_),
               float(output_gain), np.ascontiguousarray(demo, dtype=np.float64),
               np.ascontiguousarray(span, dtype=np.float64), float(dt), fwd_sq, inv_sq, fwd_cos, inv_cos,
-              change, float(headroom))
+              change, float(headroom), int(skip))
     winner = (fwd_sq * inv_sq).argmin(axis=1)  # by size alone: whose direction ρ is judged on
     return _weigh_by_direction(fwd_sq, fwd_cos, winner), _weigh_by_direction(inv_sq, inv_cos, winner)
 

@@ -109,14 +109,17 @@ def test_training_babbles_before_its_first_epoch(tmp_path):
     assert babbled < 0.5 * from_scratch, (babbled, from_scratch)
 
 
-@pytest.mark.parametrize("inverse_input,headroom", [("change", 1.0), ("target", 1.0), ("change", 1.5)])
-def test_loop_gain_is_the_commands_answer_to_a_moved_target(inverse_input, headroom):
+@pytest.mark.parametrize("inverse_input,headroom,skip", [("change", 1.0, False), ("target", 1.0, False),
+                                                        ("change", 1.5, False), ("change", 1.0, True)])
+def test_loop_gain_is_the_commands_answer_to_a_moved_target(inverse_input, headroom, skip):
     """∂u/∂v* as `loop_gains` computes it is what the real epoch's command does when one target moves."""
     from imitation.loop_gain import loop_gains
 
     targets, spec = _problem(inverse_input)
-    spec = replace(spec, n_modules=1, output_headroom=headroom)  # λ = 1: the command is the one module's
+    spec = replace(spec, n_modules=1, output_headroom=headroom, inverse_skip=skip)  # λ = 1: the one module's
     imitator = Imitator(spec, Robot(targets.joints), targets, spec.init_weights(2))
+    if skip:
+        imitator.weights[spec.n_net_params - spec.n_skip:spec.n_net_params] = (1.5, -0.7)
     log = imitator.imitate("feedforward")
     gains, u = loop_gains(imitator, log), log.u.copy()
     t, delta = 12, 1e-5
@@ -166,3 +169,26 @@ def test_headroom_one_is_the_thesis_command():
     np.testing.assert_array_equal(*logs)
     with pytest.raises(InputError, match="output_headroom"):
         load_config("ks", ["architecture.output_headroom=0.5"])
+
+
+def test_direct_weights_learn_the_servo_part_of_the_plant_inverse():
+    """``inverse_skip``: J weights per module after the networks, 0 at the start (the thesis network), and
+    babbling makes them positive — a faster change asks a larger command — with a closer fit than without."""
+    targets, spec = _problem()
+    plain = Imitator(spec, Robot(targets.joints), targets, spec.init_weights(0))
+    skip_spec = replace(spec, inverse_skip=True)
+    direct = Imitator(skip_spec, Robot(targets.joints), targets, skip_spec.init_weights(0))
+    assert skip_spec.n_params == spec.n_params + spec.n_modules * spec.n_joints
+    block = slice(skip_spec.n_net_params - skip_spec.n_skip, skip_spec.n_net_params)
+    np.testing.assert_array_equal(direct.weights[block], 0.0)
+    np.testing.assert_allclose(direct.imitate("feedforward").u, plain.imitate("feedforward").u, rtol=1e-12, atol=1e-14)
+    fit_plain = babble(plain, epochs=20, sequences=20, seed=0).error_after
+    fit_direct = babble(direct, epochs=20, sequences=20, seed=0).error_after
+    assert np.all(direct.weights[block] > 1.0), direct.weights[block]
+    assert max(fit_direct) < 0.8 * min(fit_plain), (fit_direct, fit_plain)
+
+
+def test_direct_weights_need_the_change_input():
+    with pytest.raises(InputError, match="inverse_skip needs inverse_input"):
+        load_config("ks-thesis", ["architecture.inverse_skip=true"])
+    assert load_config("ks", ["architecture.inverse_skip=true"]).architecture.inverse_skip

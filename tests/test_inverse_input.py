@@ -58,7 +58,7 @@ def test_recognition_gives_the_inverse_models_the_same_input():
     results = []
     for change in (True, False):
         sq = [np.zeros((STEPS, 2)) for _ in range(4)]
-        _evidence(imitator.weights, nets, np.array([True, True]), spec.output_gain, demo, span, DT, *sq, change, 1.0)
+        _evidence(imitator.weights, nets, np.array([True, True]), spec.output_gain, demo, span, DT, *sq, change, 1.0, -1)
         results.append(sq[1])  # the inverse models' squared errors
         # step 0 of module 0 by hand (memories start cleared)
         second = ((demo[1] - demo[0]) * span / DT / spec.output_gain + 1) / 2 if change else demo[1]
@@ -79,3 +79,27 @@ def test_inverse_input_in_the_configs():
         targets = load_targets(config)
         spec = architecture_spec(resolve(config, targets), targets)
         assert (spec.inverse_input, spec.control_dt) == (expected, 0.05), name
+
+
+def test_recognition_uses_the_inverse_models_direct_weights():
+    """With ``inverse_skip`` recognition's command for d_0 → d_1 is the network's output moved by the direct weight."""
+    from imitation.networks import add_direct
+
+    targets, spec = _problem()
+    spec = replace(spec, inverse_skip=True)
+    imitator = Imitator(spec, Robot(targets.joints), targets, spec.init_weights(7))
+    skip = spec.n_net_params - spec.n_skip
+    imitator.weights[skip:spec.n_net_params] = np.linspace(-2.0, 3.0, spec.n_skip)
+    demo = np.vstack([imitator.robot.scale(targets.initial)[None, :], imitator.robot.scale(targets.angles)])
+    span, nets = imitator._plant.span, spec.net_table()
+    sq = {s: [np.zeros((STEPS, spec.n_modules)) for _ in range(4)] for s in (skip, -1)}
+    for s, out in sq.items():
+        _evidence(imitator.weights, nets, np.array([True, True]), spec.output_gain, demo, span, DT, *out, True, 1.0, s)
+    off, n_in, n_hid, n_out = nets[INV]
+    second = ((demo[1] - demo[0]) * span / DT / spec.output_gain + 1) / 2
+    x, h, y = np.concatenate([demo[0], second]), np.empty(n_hid), np.empty(n_out)
+    elman_forward(imitator.weights, off, n_in, n_hid, n_out, x, np.zeros(n_hid), h, y)
+    add_direct(imitator.weights, skip, x, 2, y, 2)
+    v = (demo[1] - demo[0]) * span / DT
+    assert sq[skip][1][0, 0] == pytest.approx(np.sum((spec.output_gain * (2 * y - 1) - v) ** 2))
+    assert not np.allclose(sq[skip][1], sq[-1][1])
