@@ -249,6 +249,21 @@ def add_direct(w, off, x, first, y, n):
 
     ``net_o`` is recovered from y_o = σ(net_o) (clamped to 1e-15 of 0 and 1), so the network's
     forward pass stays as it is; x − 1/2 is 0 for the change input's zero speed.
+
+    Parameters
+    ----------
+    w
+        The flat weight vector; the n direct weights start at ``off``.
+    off
+        Where they start.
+    x
+        The network's input; input ``first + o`` feeds output o.
+    first
+        The first input that feeds an output (J: the change input after the posture).
+    y
+        The network's output, changed in place.
+    n
+        How many outputs have a direct weight.
     """
     for o in range(n):
         yo = min(max(y[o], 1e-15), 1.0 - 1e-15)

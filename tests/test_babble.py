@@ -90,10 +90,12 @@ def test_babbling_settings_are_checked_and_shipped():
     for bad in ("architecture.babble_epochs=-1", "architecture.babble_sequences=0"):
         with pytest.raises(InputError, match=bad.split("=")[0].split(".")[1]):
             load_config("ks", [bad])
-    for name in ("ks", "cheerleader", "ymca", "ks-unequal"):
-        assert load_config(name).architecture.babble_epochs > 0, name
+    for name in ("ks", "cheerleader", "ymca", "ks-unequal"):  # the direct weights replaced the babbling
+        architecture = load_config(name).architecture
+        assert architecture.babble_epochs == 0 and architecture.inverse_skip, name
     for name in ("ks-thesis", "ymca-thesis"):
-        assert load_config(name).architecture.babble_epochs == 0, name
+        architecture = load_config(name).architecture
+        assert architecture.babble_epochs == 0 and not architecture.inverse_skip, name
     assert replace(load_config("ks").architecture, babble_epochs=0).babble_epochs == 0
 
 
@@ -102,10 +104,10 @@ def test_training_babbles_before_its_first_epoch(tmp_path):
     from imitation.trainer import train
 
     def first_epochs(sets):
-        config = load_config("ks", ["run.rrd=false", *sets], epochs=3)
+        config = load_config("ks", ["run.rrd=false", "architecture.inverse_skip=false", *sets], epochs=3)
         return train(config, tmp_path / str(len(sets)), progress=False).summary.feedback_ratio_first10
 
-    babbled, from_scratch = first_epochs([]), first_epochs(["architecture.babble_epochs=0"])
+    babbled, from_scratch = first_epochs(["architecture.babble_epochs=3"]), first_epochs([])
     assert babbled < 0.5 * from_scratch, (babbled, from_scratch)
 
 

@@ -74,7 +74,8 @@ def test_inverse_input_in_the_configs():
     with pytest.raises(InputError, match="architecture.inverse_input"):
         load_config("ks", ["architecture.inverse_input=velocity"])
     for name, sets, expected in (("ks", [], "change"), ("cheerleader", [], "change"), ("ks-thesis", [], "target"),
-                                 ("cheerleader-thesis", [], "target"), ("ks", ["architecture.inverse_input=target"], "target")):
+                                 ("cheerleader-thesis", [], "target"),
+                                 ("ks", ["architecture.inverse_input=target", "architecture.inverse_skip=false"], "target")):
         config = load_config(name, sets)
         targets = load_targets(config)
         spec = architecture_spec(resolve(config, targets), targets)
