@@ -199,7 +199,7 @@ from numba.extending import intrinsic
 from dance.core.compat_mujoco import data_address, mj_step_address, model_address
 from sim.robot import Robot
 
-from .networks import NetShape, add_direct, elman_backward, elman_forward, n_params
+from .networks import NetShape, add_direct, direct_backward, elman_backward, elman_forward, n_params
 from .recognition import DEFAULT_SETTINGS, RecognitionSettings, filter_responsibilities, module_evidence
 from .targets import Targets
 
@@ -407,6 +407,11 @@ class ArchitectureSpec:
         return self.n_modules * self.n_joints if self.inverse_skip else 0
 
     @property
+    def skip_offset(self) -> int:
+        """Where the direct weights start in the weight vector (module i's J at + i·J); −1 without them."""
+        return self.n_net_params - self.n_skip if self.n_skip else -1
+
+    @property
     def n_state(self) -> int:
         """Entries after the networks' weights: [epochs learnt, f^1 … f^n], then with the
         ownership prior its means F (C × n, context-major) and step counts N (C); or none."""
@@ -467,7 +472,7 @@ class ArchitectureSpec:
         rng = np.random.default_rng(seed)
         w = rng.normal(0.0, self.init_std, size=self.n_net_params)
         if self.n_skip:
-            w[self.n_net_params - self.n_skip:] = 0.0
+            w[self.skip_offset:] = 0.0
         if self.n_state:
             w = np.concatenate([w, [0.0], np.full(self.n_modules, 1.0 / self.n_modules), np.zeros(self.n_ownership),
                                 np.zeros(self.n_joints if self.adaptive_noise else 0)])
@@ -511,7 +516,7 @@ class ArchitectureSpec:
         for kind, name in enumerate(NETWORK_KINDS):
             ip[IP_MEMORY + kind] = int(name in self.memory)
         ip[IP_INV_INPUT] = INVERSE_INPUTS.index(self.inverse_input)
-        ip[IP_SKIP] = self.n_net_params - self.n_skip if self.n_skip else -1
+        ip[IP_SKIP] = self.skip_offset
         return ip
 
     def fparams(self) -> np.ndarray:
@@ -823,11 +828,8 @@ def _learn(w, g, nets, ip, fp, t, targets_rad, log, err, d_h, d_prev, lik, pair)
         _backprop(w, g, nets, 3 * i + INV, t, depth, ip[IP_MEMORY + INV], log, err, fp[FP_RATE_INV] * lam_l[i],
                   d_h, d_prev, pair)
         if ip[IP_SKIP] >= 0:
-            ki = 3 * i + INV
-            for j in range(nj):
-                yo = log.outputs[ki, t, j]
-                g[ip[IP_SKIP] + i * nj + j] += (fp[FP_RATE_INV] * lam_l[i] * err[j] * yo * (1.0 - yo)
-                                                * (log.inputs[ki, t, nj + j] - 0.5))
+            direct_backward(g, ip[IP_SKIP] + i * nj, log.inputs[3 * i + INV, t], nj, log.outputs[3 * i + INV, t], err,
+                            fp[FP_RATE_INV] * lam_l[i], nj)
         # responsibility predictor, not multiplied by λ again: thesis λ̃^i − p^i;
         # posterior λ^i − p^i; likelihood l^i/Σl − p^i
         if rp_target == RPT_POSTERIOR:
@@ -1349,7 +1351,7 @@ class Imitator:
         memory = (NETWORK_KINDS[FWD] in self.spec.memory, NETWORK_KINDS[INV] in self.spec.memory)
         return module_evidence(self.weights, self._nets, self.spec.output_gain, demo, self._plant.span,
                                self.robot.control_dt, memory, self.spec.inverse_input == "change", self.spec.output_headroom,
-                               self.spec.n_net_params - self.spec.n_skip if self.spec.n_skip else -1)
+                               self.spec.skip_offset)
 
     def imitate(self, mode: str, targets: Targets | None = None) -> EpochLog:
         """One action-generation epoch (learning off) in one of ``TEST_MODES``.

@@ -34,7 +34,7 @@ import numba
 import numpy as np
 
 from .architecture import INV, NETWORK_KINDS, Imitator
-from .networks import add_direct, elman_backward, elman_forward
+from .networks import add_direct, direct_backward, elman_backward, elman_forward
 
 __all__ = ["GOAL_STEPS", "BabbleReport", "babble", "babble_movements"]
 
@@ -137,8 +137,7 @@ def _learn(w, off, n_in, n_hid, n_out, inputs, targets, rate, epochs, memory, sk
                     w[i] += g[i]
                     g[i] = 0.0
                 if skip >= 0:
-                    for o in range(n_out):
-                        w[skip + o] += rate * err[o] * y[o] * (1.0 - y[o]) * (inputs[s, t, n_out + o] - 0.5)
+                    direct_backward(w, skip, inputs[s, t], n_out, y, err, rate, n_out)
         errors[e] = math.sqrt(total / max(inputs.shape[0] * steps * n_out, 1))
     return errors[0], errors[epochs]
 
@@ -200,7 +199,7 @@ def babble(imitator: Imitator, epochs: int, sequences: int, seed: int) -> Babble
     before, after = [], []
     for i in range(spec.n_modules):
         off, n_in, n_hid, n_out = (int(v) for v in nets[3 * i + INV])
-        skip = spec.n_net_params - spec.n_skip + i * spec.n_joints if spec.n_skip else -1
+        skip = spec.skip_offset + i * spec.n_joints if spec.n_skip else -1
         b, a = _learn(imitator.weights, off, n_in, n_hid, n_out, inputs, wanted, spec.rate_inverse, epochs, memory, skip)
         before.append(float(b))
         after.append(float(a))

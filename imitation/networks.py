@@ -35,6 +35,7 @@ from dance.core.compat_numba import ensure_disk_cache
 __all__ = [
     "NetShape",
     "add_direct",
+    "direct_backward",
     "elman_backward",
     "elman_forward",
     "n_params",
@@ -269,3 +270,33 @@ def add_direct(w, off, x, first, y, n):
         yo = min(max(y[o], 1e-15), 1.0 - 1e-15)
         z = math.log(yo / (1.0 - yo)) + w[off + o] * (x[first + o] - 0.5)
         y[o] = 1.0 / (1.0 + math.exp(-z))
+
+
+@numba.njit(cache=True)
+def direct_backward(g, off, x, first, y, err, scale, n):
+    """Add ``scale`` · (5.6)'s change of the direct weights of ``add_direct`` to ``g``.
+
+    Δw[off + o] = scale · err_o · y_o (1 − y_o) · (x[first + o] − 1/2), o < n: the output layer's
+    rule with the direct input in place of a hidden unit.
+
+    Parameters
+    ----------
+    g
+        Added to: a gradient vector, or the weight vector itself for an update in place.
+    off
+        Where the n direct weights start.
+    x
+        The network's input; input ``first + o`` feeds output o.
+    first
+        The first input that feeds an output.
+    y
+        (≥ n,) the output made with the direct weights.
+    err
+        (≥ n,) target − output, in the output's [0, 1] units.
+    scale
+        δ·λ.
+    n
+        How many outputs have a direct weight.
+    """
+    for o in range(n):
+        g[off + o] += scale * err[o] * y[o] * (1.0 - y[o]) * (x[first + o] - 0.5)
