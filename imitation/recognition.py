@@ -63,7 +63,7 @@ import numpy as np
 
 from .networks import add_direct, elman_forward
 
-__all__ = ["DEFAULT_SETTINGS", "RecognitionSettings", "filter_responsibilities", "module_evidence"]
+__all__ = ["DEFAULT_SETTINGS", "RecognitionSettings", "filter_log_evidence", "filter_responsibilities", "module_evidence"]
 
 #: added to the errors before the power law, so a perfect prediction stays finite
 _EPS = 1e-12
@@ -239,13 +239,29 @@ def filter_responsibilities(fwd_sq: np.ndarray, inv_sq: np.ndarray,
     >>> filter_responsibilities(e, e).argmax(axis=1).tolist()
     [0, 0, 1]
     """
-    evidence = -settings.sharpness * np.log(np.sqrt(fwd_sq * inv_sq) + _EPS)
+    return filter_log_evidence(-settings.sharpness * np.log(np.sqrt(fwd_sq * inv_sq) + _EPS), settings.switch_prob)
+
+
+def filter_log_evidence(evidence: np.ndarray, switch_prob: float) -> np.ndarray:
+    """The online filter λ^i_t ∝ π^i_t exp(evidence^i_t) of the module docstring.
+
+    Parameters
+    ----------
+    evidence
+        (T, n) the log-likelihood of each of n hypotheses (modules, or movements) per step.
+    switch_prob
+        α: the probability per step that another hypothesis takes over.
+
+    Returns
+    -------
+    numpy.ndarray
+        (T, n) λ_t, each row summing to 1.
+    """
     steps, n = evidence.shape
     lam = np.empty((steps, n))
     prev = np.full(n, 1.0 / n)
-    alpha = settings.switch_prob
     for t in range(steps):
-        a = np.log((1.0 - alpha) * prev + alpha / n) + evidence[t]
+        a = np.log((1.0 - switch_prob) * prev + switch_prob / n) + evidence[t]
         a = np.exp(a - a.max())
         prev = lam[t] = a / a.sum()
     return lam

@@ -10,15 +10,17 @@ Outputs, written together and atomically (``RUN_DIR`` or ``out``), the JSON last
 
 ``recognition.csv``   step, true movement, winner, the movement the winner stands for
                       (the training assignment: the movement it won most of, from
-                      summary.json), λ per module
-``recognition.rrd``   the demonstrator coloured by the recognised module, true and
-                      recognised movement as state timelines, λ and the evidence per module
+                      summary.json), the baseline's movement, λ per module
+``recognition.rrd``   the demonstrator coloured by the recognised module, true, recognised
+                      and baseline movement as state timelines, λ and the evidence per module
 ``recognition.json``  ``nmi_winner_context``, ``boundary_f1``, ``switch_latency_steps``
                       (median over the movement changes of the steps to the nearest winner
                       change, early or late, within half a movement; ``switch_latencies``),
                       ``latencies``, ``share_correct`` (steps whose winner
                       stands for the true movement), the settings and the epoch of the
-                      weights (``trained_epochs``)
+                      weights (``trained_epochs``), and ``baseline``: the same numbers for
+                      the simple baseline a reviewer would try first — the movement of the
+                      nearest trained posture, filtered alike (``imitation.posture_baseline``)
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ from dance.core.rrd import close_rrd, log_states, open_rrd
 
 from .evaluate import movement_order, movement_segments, reorder_targets
 from .metrics import boundary_f1, change_points, nmi
+from .posture_baseline import VELOCITY_WEIGHT, nearest_posture_responsibilities
 from .recognition import DEFAULT_SETTINGS, RecognitionSettings, filter_responsibilities
 from .recording import module_color, movement_palette, robot_drawings
 from .rundir import RunDir
@@ -59,12 +62,16 @@ class Recognition:
     def summary_lines(self) -> list[str]:
         """What the command prints."""
         r = self.report
+        b = r["baseline"]
         return [
             f"{r['experiment']}: recognition without the label after {r['trained_epochs']} trained epochs "
             f"({r['steps']} steps, movements {' -> '.join(r['movement_order'])})",
             f"  NMI {_number(r['nmi_winner_context'])}; boundary F1 {_number(r['boundary_f1'])} "
             f"(±{r['boundary_tolerance']} steps); median switch latency {_number(r['switch_latency_steps'])} steps; "
             f"steps recognised {_number(r['share_correct'])}",
+            f"  baseline, the nearest trained posture's movement: NMI {_number(b['nmi_winner_context'])}; "
+            f"boundary F1 {_number(b['boundary_f1'])}; median switch latency {_number(b['switch_latency_steps'])} steps; "
+            f"steps recognised {_number(b['share_correct'])}",
             f"  wrote {self.dir}/ ({CSV}, {JSON}" + (f", {RRD})" if r["files"]["recording"] else ")"),
         ]
 
@@ -122,39 +129,62 @@ def _demonstration(run, target: str | Path | None, shuffle_seed: int | None) -> 
     return reorder_targets(run.targets, movement_order(len(segments), shuffle_seed))
 
 
-def _report(run, demo: Targets, lam: np.ndarray, assignment: dict[str, int], stands_for: dict[int, str],
-            settings: RecognitionSettings, recording: bool) -> dict:
-    winner = lam.argmax(axis=1)
-    tolerance = run.config.hypotheses.boundary_tolerance
+def _scores(winner: np.ndarray, named: np.ndarray, demo: Targets, tolerance: int, known: bool) -> dict:
+    """NMI, boundary F1, latencies and the share of steps named right, of one labelling."""
     latencies = switch_latencies(winner, demo.context)
     true_labels = np.array(demo.labels, dtype=object)[demo.context]
+    return {
+        "nmi_winner_context": nmi(winner, demo.context),
+        "boundary_f1": boundary_f1(winner, demo.context, tolerance),
+        "switch_latency_steps": float(np.median(latencies)) if latencies else None,
+        "latencies": latencies,
+        # only where the demonstration's movements are the ones the run was trained on
+        "share_correct": float(np.mean(named == true_labels)) if known else None,
+        "transitions": int(change_points(winner).size),
+    }
+
+
+def _baseline(run, demo: Targets, settings: RecognitionSettings) -> np.ndarray:
+    """(T,) the baseline's movement per step: an index into the run's trained labels."""
+    scale = run.imitator.robot.scale
+    reference = scale(np.vstack([run.targets.initial[None, :], run.targets.angles]))
+    postures = scale(np.vstack([demo.initial[None, :], demo.angles]))
+    return nearest_posture_responsibilities(reference, run.targets.context, len(run.targets.labels), postures,
+                                            settings.switch_prob).argmax(axis=1)
+
+
+def _report(run, demo: Targets, lam: np.ndarray, baseline: np.ndarray, assignment: dict[str, int],
+            stands_for: dict[int, str], settings: RecognitionSettings, recording: bool) -> dict:
+    winner = lam.argmax(axis=1)
+    tolerance = run.config.hypotheses.boundary_tolerance
     named = np.array([stands_for.get(int(w), "") for w in winner], dtype=object)
+    trained = np.array(run.targets.labels, dtype=object)
     return {
         "experiment": run.config.experiment,
         "seed": run.config.run.seed,
         "trained_epochs": run.epochs_done,
         "steps": demo.steps,
         "movement_order": [demo.labels[c] for _, _, c in movement_segments(demo.context)],
-        "nmi_winner_context": nmi(winner, demo.context),
-        "boundary_f1": boundary_f1(winner, demo.context, tolerance),
+        **_scores(winner, named, demo, tolerance, set(demo.labels) <= set(assignment)),
         "boundary_tolerance": tolerance,
-        "switch_latency_steps": float(np.median(latencies)) if latencies else None,
-        "latencies": latencies,
-        # only where the demonstration's movements are the ones the run was trained on
-        "share_correct": float(np.mean(named == true_labels)) if set(demo.labels) <= set(assignment) else None,
         "training_assignment": assignment,
-        "transitions": int(change_points(winner).size),
         "settings": asdict(settings),
+        "baseline": {
+            "method": "the movement of the nearest trained posture (leave one out), filtered with the same switch_prob",
+            "velocity_weight": VELOCITY_WEIGHT,
+            **_scores(baseline, trained[baseline], demo, tolerance, set(demo.labels) <= set(trained)),
+        },
         "files": {"table": CSV, "recording": RRD if recording else None},
     }
 
 
-def _csv_bytes(demo: Targets, lam: np.ndarray, stands_for: dict[int, str]) -> bytes:
+def _csv_bytes(demo: Targets, lam: np.ndarray, baseline_named: np.ndarray, stands_for: dict[int, str]) -> bytes:
     n = lam.shape[1]
-    lines = ["step,movement,winner,winner_movement," + ",".join(f"lambda_{i}" for i in range(n))]
+    lines = ["step,movement,winner,winner_movement,baseline_movement," + ",".join(f"lambda_{i}" for i in range(n))]
     for t, (c, row) in enumerate(zip(demo.context, lam)):
         w = int(row.argmax())
-        lines.append(f"{t},{demo.labels[c]},{w},{stands_for.get(w, '')}," + ",".join(f"{v:.6g}" for v in row))
+        lines.append(f"{t},{demo.labels[c]},{w},{stands_for.get(w, '')},{baseline_named[t]},"
+                     + ",".join(f"{v:.6g}" for v in row))
     return ("\n".join(lines) + "\n").encode()
 
 
@@ -172,7 +202,8 @@ def _blueprint(n: int) -> rrb.Blueprint:
                 row_shares=[3, 1],
             ),
             rrb.Vertical(
-                rrb.StateTimelineView(name="true movement / recognised (module's movement)", origin="/step/movement"),
+                rrb.StateTimelineView(name="true movement / recognised (module's movement) / baseline (nearest posture)",
+                                      origin="/step/movement"),
                 plot("λ per module (the robot's colour is the winner's)", "lambda", axis_y=rrb.ScalarAxis(range=(-0.02, 1.02))),
                 plot("evidence per module: log10 √(e_f · e_u), lower is better (colour of the module)", "evidence"),
                 row_shares=[2, 3, 3],
@@ -190,14 +221,16 @@ def _about(report: dict) -> str:
         f"## {r['experiment']}: recognition without the label",
         f"Weights of epoch **{r['trained_epochs']}**. Movements: **{' → '.join(r['movement_order'])}**.",
         f"NMI **{_number(r['nmi_winner_context'])}**, boundary F1 {_number(r['boundary_f1'])}, "
-        f"median switch latency {_number(r['switch_latency_steps'])} steps.",
+        f"median switch latency {_number(r['switch_latency_steps'])} steps. The baseline (the movement of the "
+        f"nearest trained posture): NMI {_number(r['baseline']['nmi_winner_context'])}, boundary F1 "
+        f"{_number(r['baseline']['boundary_f1'])}, latency {_number(r['baseline']['switch_latency_steps'])} steps.",
         "The robot is the demonstrator, coloured by the module the architecture recognises from its own "
         "inverse and forward models (no context given).",
     ])
 
 
 def _write_recording(path: Path, run, demo: Targets, lam: np.ndarray, evidence: np.ndarray,
-                     stands_for: dict[int, str], report: dict) -> None:
+                     baseline: np.ndarray, stands_for: dict[int, str], report: dict) -> None:
     n = lam.shape[1]
     rec = open_rrd(path, _blueprint(n), application_id=APPLICATION_ID,
                    recording_id=f"{run.config.experiment}-{run.config.run.seed}-recognize")
@@ -213,12 +246,13 @@ def _write_recording(path: Path, run, demo: Targets, lam: np.ndarray, evidence: 
     true = np.array(demo.labels, dtype=object)[demo.context]
     winner = lam.argmax(axis=1)
     named = np.array([f"module {w}" + (f" ({stands_for[w]})" if w in stands_for else "") for w in winner], dtype=object)
-    palette = movement_palette(list(dict.fromkeys(true)))
+    palette = movement_palette([*dict.fromkeys(true), *run.targets.labels])
     # a recognised module in the colour of the movement it stands for, so right and wrong show at a glance
     module_palette = {f"module {i}" + (f" ({stands_for[i]})" if i in stands_for else ""):
                       palette.get(stands_for.get(i), module_color(i)) for i in range(n)}
     for entity, labels, colours in (("step/movement/true", true, palette),
-                                    ("step/movement/recognised", named, module_palette)):
+                                    ("step/movement/recognised", named, module_palette),
+                                    ("step/movement/baseline", baseline, palette)):
         change = np.r_[True, labels[1:] != labels[:-1]]
         log_states(rec, entity, "step", step[change], labels[change], colours)
     demonstrator.log_poses(rec, "step", step, demo.angles, demo.joints)
@@ -263,13 +297,15 @@ def recognize(run_dir: str | Path, target: str | Path | None = None, shuffle_see
     demo = _demonstration(run, target, shuffle_seed)
     fwd_sq, inv_sq = run.imitator.demonstration_evidence(demo)
     lam = filter_responsibilities(fwd_sq, inv_sq, settings)
+    baseline = _baseline(run, demo, settings)
     assignment = run.files.training_assignment() or {}
     stands_for = {m: label for label, m in assignment.items()}  # module → the movement it won in training
-    report = _report(run, demo, lam, assignment, stands_for, settings, rrd)
+    report = _report(run, demo, lam, baseline, assignment, stands_for, settings, rrd)
     folder = Path(out) if out is not None else run.files.path
     with OutputSet(folder) as files:
-        files.write_bytes(CSV, _csv_bytes(demo, lam, stands_for))
+        files.write_bytes(CSV, _csv_bytes(demo, lam, np.array(run.targets.labels, dtype=object)[baseline], stands_for))
         if rrd:
-            _write_recording(files.path(RRD), run, demo, lam, np.sqrt(fwd_sq * inv_sq), stands_for, report)
+            _write_recording(files.path(RRD), run, demo, lam, np.sqrt(fwd_sq * inv_sq),
+                             np.array(run.targets.labels, dtype=object)[baseline], stands_for, report)
         files.write_json(JSON, report)
     return Recognition(folder, report)

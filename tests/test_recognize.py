@@ -12,7 +12,8 @@ from _helpers import dance_command, dance_env
 from rerun.chunk import RrdReader
 
 from imitation.config import load_config
-from imitation.recognition import RecognitionSettings, filter_responsibilities, module_evidence
+from imitation.posture_baseline import VELOCITY_WEIGHT, nearest_posture_responsibilities
+from imitation.recognition import RecognitionSettings, filter_log_evidence, filter_responsibilities, module_evidence
 from imitation.recognize import APPLICATION_ID, recognize, switch_latencies
 from imitation.trainer import load_run, train
 
@@ -35,6 +36,11 @@ def test_recognition_names_the_movements_from_the_models_alone(ks_run, tmp_path)
     lam = table[["lambda_0", "lambda_1"]].to_numpy()
     np.testing.assert_allclose(lam.sum(axis=1), 1.0, atol=1e-5)
     assert (table["winner"].to_numpy() == lam.argmax(axis=1)).all()
+    # the baseline beside it: the nearest trained posture's movement, scored the same way
+    baseline = report["baseline"]
+    assert 0.0 <= baseline["nmi_winner_context"] <= 1.0 and len(baseline["latencies"]) == 1
+    assert set(table["baseline_movement"]) <= {"left K", "right K"}
+    assert baseline["share_correct"] == pytest.approx(np.mean(table["baseline_movement"] == table["movement"]))
     # the recording: its own application id, one step timeline, the views' entities
     reader = RrdReader(str(tmp_path / "plain" / "recognition.rrd"))
     assert [r.application_id for r in reader.recordings()] == [APPLICATION_ID]
@@ -43,7 +49,8 @@ def test_recognition_names_the_movements_from_the_models_alone(ks_run, tmp_path)
         entities.add(chunk.entity_path)
         timelines.update(chunk.timeline_names)
     assert timelines == {"step"}
-    assert {"/step/lambda", "/step/evidence", "/step/movement/true", "/step/movement/recognised"} <= entities
+    assert {"/step/lambda", "/step/evidence", "/step/movement/true", "/step/movement/recognised",
+            "/step/movement/baseline"} <= entities
     # reordered: the other movement first, scored against its own labels
     shuffled = recognize(ks_run, shuffle_seed=0, out=tmp_path / "shuffled", rrd=False).report
     assert shuffled["movement_order"] == ["right K", "left K"] and shuffled["files"]["recording"] is None
@@ -133,3 +140,28 @@ def test_bad_targets_and_options_are_one_line(ks_run, tmp_path):
         lines = proc.stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("error:") and message in lines[0], proc.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_posture_baseline_is_the_nearest_other_step_filtered():
+    """The baseline equals its docstring's equations (brute force here), leaves each step's own sample
+    out, and works in chunks over long demonstrations."""
+    rng = np.random.default_rng(3)
+    reference = rng.uniform(size=(700, 3))
+    context = (np.arange(699) // 233).astype(int)  # three movements
+    demo = np.vstack([reference[300:], rng.uniform(size=(500, 3)), reference[:300]])  # 1 199 steps > one chunk
+    got = nearest_posture_responsibilities(reference, context, 4, demo, 0.3)  # movement 3 never trained
+    feats = lambda p: np.hstack([p[1:], VELOCITY_WEIGHT * (p[1:] - p[:-1])])  # noqa: E731
+    f, g = feats(demo), feats(reference)
+    dist = ((f[:, None, :] - g[None, :, :]) ** 2).sum(axis=2)
+    dist[dist == 0.0] = np.inf  # exactly the step itself (random postures: no other distance is 0)
+    nearest = np.stack([dist[:, context == c].min(axis=1) for c in range(3)], axis=1)
+    evidence = -nearest / np.median(nearest.min(axis=1))
+    expected = filter_log_evidence(np.c_[evidence, np.full(len(f), -1e300)], 0.3)
+    np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-12)
+    assert (got[:, 3] == 0.0).all()
+    # leave one out: a movement with a single trained step is never found on the trained targets themselves
+    lone = np.array([0, 0, 0, 1, 2, 2, 2])
+    line = np.linspace(0.0, 1.0, 8)[:, None]
+    assert 1 not in nearest_posture_responsibilities(line, lone, 3, line, 1.0).argmax(axis=1)
+    with pytest.raises(ValueError, match="movement labels"):
+        nearest_posture_responsibilities(line, lone[:-1], 3, line, 0.3)
