@@ -245,12 +245,14 @@ def train(experiment: str | None, epochs: int | None, seed: int | None, out: Pat
 @click.option("--switch-prob", type=click.FloatRange(min=0.0, max=1.0, min_open=True), default=0.3, show_default=True,
               help="α: probability per step that another module takes over.")
 @click.option("--sharpness", type=click.FloatRange(min=0.0, min_open=True), default=2.0, show_default=True,
-              help="κ: power of the error in the likelihood (e + ε)^-κ.")
+              help="κ: power of the error in the likelihood (e + f + ε)^-κ.")
+@click.option("--error-floor", type=click.FloatRange(min=0.0), default=0.5, show_default=True,
+              help="c: errors below c × the running median of the best module's error count as that floor (0: none).")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None, metavar="DIR",
               help="Where to write  [default: RUN_DIR]")
 @click.option("--no-rrd", is_flag=True, help="Do not write recognition.rrd.")
 def recognize_command(run_dir: Path, target: Path | None, shuffle_seed: int | None, switch_prob: float,
-                      sharpness: float, out: Path | None, no_rrd: bool) -> None:
+                      sharpness: float, error_floor: float, out: Path | None, no_rrd: bool) -> None:
     """Recognition without the label: which module is responsible at every step of a demonstration.
 
     The trained architecture watches TARGET (a joint-angle CSV of `dance angles` over the
@@ -258,12 +260,13 @@ def recognize_command(run_dir: Path, target: Path | None, shuffle_seed: int | No
     given; every module's inverse model proposes the command for the demonstrator's next
     posture, its forward model predicts where that leads, and an online filter turns the
     errors into responsibilities. Writes recognition.csv, recognition.json (NMI, boundary
-    F1, switch latency) and recognition.rrd.
+    F1, switch latency, and the same for the simple baseline: the movement of the nearest
+    trained posture) and recognition.rrd.
     """
     from imitation.recognition import RecognitionSettings
     from imitation.recognize import recognize
 
-    settings = RecognitionSettings(switch_prob=switch_prob, sharpness=sharpness)
+    settings = RecognitionSettings(switch_prob=switch_prob, sharpness=sharpness, error_floor=error_floor)
     _echo_summary(recognize(run_dir, target, shuffle_seed, out, settings, rrd=not no_rrd).summary_lines())
 
 

@@ -35,7 +35,7 @@ inverse errors are on different scales; the geometric mean makes the comparison 
 modules independent of both), and the responsibilities are filtered online, as a
 hidden-Markov model over which module is in charge:
 
-    λ^i_t ∝ π^i_t (e^i_t + ε)^(−κ),   π^i_t = (1 − α) λ^i_{t−1} + α/n,   π_0 = 1/n
+    λ^i_t ∝ π^i_t (e^i_t + f_t + ε)^(−κ),   π^i_t = (1 − α) λ^i_{t−1} + α/n,   π_0 = 1/n
 
 with switching probability α (``switch_prob``) and sharpness κ (``sharpness``): a power
 law of the error rather than a Gaussian, so no σ has to match the errors' scale, which
@@ -43,11 +43,22 @@ differs between dances and joints by orders of magnitude. The step t uses only
 d_0 … d_{t+1}: d_{t+1} is the demonstrator's posture at t + 1, the very target x'_t the
 imitator is given at step t, so recognition is causal, as the imitator needs it online.
 
-The direction's form and the defaults of α and κ were chosen by the mean of NMI and
+Why the floor f_t = c · median_{s ≤ t} min_i e^i_s (c = ``error_floor``): the power law is
+scale-free, so two errors far below anything the best module usually makes — every
+module's, where the demonstrator holds a posture and sways by a degree — decide as much as
+two large ones, and their ratio there is noise (YMCA's letters are 1 s holds after 0.8 s
+moves: one-step flickers to another module in the holds cost its boundary F1). Errors
+below the floor count as the floor: such steps say little and the module in charge stays,
+while a movement's start, where errors are large, decides as before. The floor follows
+the demonstration (the running median of the best module's error so far), so it is
+causal and needs no scale.
+
+The direction's form and the defaults of α, κ and c were chosen by the mean of NMI and
 boundary F1 over the shipped runs of Ks, the cheerleader and YMCA, trained and reordered
 sequences (docs/results.md, "Recognition without the label"); they are not fitted to one
 dance. κ was chosen again (4 → 2, the same grid and groups) when the shipped settings changed
-to the inverse models' change input and the joins-sized motor noise.
+to the inverse models' change input and the joins-sized motor noise; c (0.5, of 0–2) with the
+inverse models' direct weights.
 
 The architecture uses it when it acts without the label (``Imitator.recognised_priors``,
 ``Imitator.imitate("no_context")``): the recognised λ replaces the predictors' priors p in
@@ -56,6 +67,7 @@ The architecture uses it when it acts without the label (``Imitator.recognised_p
 
 from __future__ import annotations
 
+import heapq
 from dataclasses import dataclass
 
 import numba
@@ -63,7 +75,8 @@ import numpy as np
 
 from .networks import add_direct, elman_forward
 
-__all__ = ["DEFAULT_SETTINGS", "RecognitionSettings", "filter_log_evidence", "filter_responsibilities", "module_evidence"]
+__all__ = ["DEFAULT_SETTINGS", "RecognitionSettings", "filter_log_evidence", "filter_responsibilities", "module_evidence",
+           "running_median"]
 
 #: added to the errors before the power law, so a perfect prediction stays finite
 _EPS = 1e-12
@@ -79,17 +92,23 @@ class RecognitionSettings:
         α: the probability per step that another module takes over (0 < α ≤ 1; 1: every
         step is judged on its own evidence).
     sharpness
-        κ: the power of the error in the likelihood (e + ε)^(−κ), > 0.
+        κ: the power of the error in the likelihood (e + f + ε)^(−κ), > 0.
+    error_floor
+        c: the floor f_t is c times the running median of the best module's error (≥ 0;
+        0: no floor, every ratio of errors counts).
     """
 
     switch_prob: float = 0.3
     sharpness: float = 2.0
+    error_floor: float = 0.5
 
     def __post_init__(self) -> None:
         if not 0.0 < self.switch_prob <= 1.0:
             raise ValueError(f"switch_prob must be in (0, 1], got {self.switch_prob}")
         if not self.sharpness > 0.0:
             raise ValueError(f"sharpness must be > 0, got {self.sharpness}")
+        if not self.error_floor >= 0.0:
+            raise ValueError(f"error_floor must be >= 0, got {self.error_floor}")
 
 
 #: the shipped α and κ (module docstring)
@@ -239,7 +258,43 @@ def filter_responsibilities(fwd_sq: np.ndarray, inv_sq: np.ndarray,
     >>> filter_responsibilities(e, e).argmax(axis=1).tolist()
     [0, 0, 1]
     """
-    return filter_log_evidence(-settings.sharpness * np.log(np.sqrt(fwd_sq * inv_sq) + _EPS), settings.switch_prob)
+    error = np.sqrt(fwd_sq * inv_sq)
+    floor = settings.error_floor * running_median(error.min(axis=1))[:, None] if len(error) else 0.0
+    return filter_log_evidence(-settings.sharpness * np.log(error + floor + _EPS), settings.switch_prob)
+
+
+def running_median(values: np.ndarray) -> np.ndarray:
+    """The median of values[0 … t] at every t, in O(T log T) (two heaps).
+
+    Parameters
+    ----------
+    values
+        (T,) numbers.
+
+    Returns
+    -------
+    numpy.ndarray
+        (T,) the running medians.
+
+    Examples
+    --------
+    >>> running_median(np.array([3.0, 1.0, 2.0, 10.0])).tolist()
+    [3.0, 2.0, 2.0, 2.5]
+    """
+    low: list[float] = []  # the smaller half, negated (a max-heap)
+    high: list[float] = []  # the larger half
+    out = np.empty(len(values))
+    for t, v in enumerate(np.asarray(values, dtype=np.float64)):
+        if low and v > -low[0]:
+            heapq.heappush(high, v)
+        else:
+            heapq.heappush(low, -v)
+        if len(low) > len(high) + 1:
+            heapq.heappush(high, -heapq.heappop(low))
+        elif len(high) > len(low):
+            heapq.heappush(low, -heapq.heappop(high))
+        out[t] = -low[0] if len(low) > len(high) else (-low[0] + high[0]) / 2.0
+    return out
 
 
 def filter_log_evidence(evidence: np.ndarray, switch_prob: float) -> np.ndarray:

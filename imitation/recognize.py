@@ -206,7 +206,7 @@ def _blueprint(n: int) -> rrb.Blueprint:
                                       origin="/step/movement"),
                 plot("λ per module (the robot's colour is the winner's)", "lambda", axis_y=rrb.ScalarAxis(range=(-0.02, 1.02))),
                 plot("evidence per module: log10 √(e_f · e_u), lower is better (colour of the module)", "evidence"),
-                row_shares=[2, 3, 3],
+                row_shares=[3, 3, 3],
             ),
             column_shares=[2, 3],
         ),

@@ -13,7 +13,13 @@ from rerun.chunk import RrdReader
 
 from imitation.config import load_config
 from imitation.posture_baseline import VELOCITY_WEIGHT, nearest_posture_responsibilities
-from imitation.recognition import RecognitionSettings, filter_log_evidence, filter_responsibilities, module_evidence
+from imitation.recognition import (
+    RecognitionSettings,
+    filter_log_evidence,
+    filter_responsibilities,
+    module_evidence,
+    running_median,
+)
 from imitation.recognize import APPLICATION_ID, recognize, switch_latencies
 from imitation.trainer import load_run, train
 
@@ -123,6 +129,25 @@ def test_filter_follows_the_evidence_with_a_switch_penalty():
     assert switch_latencies(np.array([0, 1, 1, 1, 1, 1, 1, 1]), np.array([0, 0, 0, 0, 1, 1, 1, 1])) == [2]  # early
     with pytest.raises(ValueError, match="switch_prob"):
         RecognitionSettings(switch_prob=0.0)
+    with pytest.raises(ValueError, match="error_floor"):
+        RecognitionSettings(error_floor=-0.1)
+
+
+def test_the_error_floor_keeps_the_module_in_charge_through_a_hold():
+    """A movement (module 0 clearly best), then a hold where every module's error is tiny and their
+    ratios are noise: without the floor the winner flickers, with it module 0 stays; a real change
+    (module 1 clearly best) still switches at once."""
+    rng = np.random.default_rng(0)
+    moving = np.tile([1e-4, 1e-2], (20, 1))
+    hold = 1e-7 * rng.uniform(0.1, 1.0, size=(10, 2))  # (the filter's memory fades by 1 − α a step)
+    change = np.tile([1e-2, 1e-4], (5, 1))
+    e = np.vstack([moving, hold, change])
+    flicker = filter_responsibilities(e, e, RecognitionSettings(error_floor=0.0)).argmax(axis=1)
+    steady = filter_responsibilities(e, e).argmax(axis=1)
+    assert (flicker[20:30] == 1).any()  # noise decides without the floor
+    assert steady.tolist() == [0] * 30 + [1] * 5
+    values = rng.normal(size=101)
+    np.testing.assert_allclose(running_median(values), [np.median(values[:t + 1]) for t in range(101)])
 
 
 def test_bad_targets_and_options_are_one_line(ks_run, tmp_path):
