@@ -88,17 +88,20 @@ def nearest_posture_responsibilities(reference: np.ndarray, reference_context: n
         raise ValueError(f"postures {reference.shape} and {demo.shape} are not over the same joints")
     if reference_context.shape != (reference.shape[0] - 1,):
         raise ValueError(f"{reference_context.shape[0]} movement labels for {reference.shape[0] - 1} trained steps")
-    g, f = _features(reference), _features(demo)
+    if reference_context.size and not (reference_context.min() >= 0 and reference_context.max() < n_movements):
+        raise ValueError(f"movement labels must be 0 … {n_movements - 1}")
+    order = np.argsort(reference_context, kind="stable")  # the trained steps grouped by movement
+    g, f = _features(reference)[order], _features(demo)
+    present, starts = np.unique(reference_context[order], return_index=True)
+    g_sq = (g * g).sum(1)
     nearest = np.full((f.shape[0], n_movements), np.inf)
     for lo in range(0, f.shape[0], _CHUNK):
         block = f[lo:lo + _CHUNK]
-        dist = (block * block).sum(1)[:, None] - 2.0 * block @ g.T + (g * g).sum(1)[None, :]
-        dist = np.maximum(dist, 0.0)
-        dist[(block[:, None, :] == g[None, :, :]).all(axis=2)] = np.inf  # leave one out: not the step itself
-        for c in range(n_movements):
-            own = reference_context == c
-            if own.any():
-                nearest[lo:lo + _CHUNK, c] = dist[:, own].min(axis=1)
+        dist = np.maximum((block * block).sum(1)[:, None] - 2.0 * block @ g.T + g_sq[None, :], 0.0)
+        for row, col in np.argwhere(dist <= 1e-12):  # leave one out: not the step itself
+            if np.array_equal(block[row], g[col]):
+                dist[row, col] = np.inf
+        nearest[lo:lo + _CHUNK, present] = np.minimum.reduceat(dist, starts, axis=1)
     closest = nearest.min(axis=1)
     scale = float(np.median(closest[np.isfinite(closest)])) if np.isfinite(closest).any() else 1.0
     evidence = np.where(np.isfinite(nearest), -nearest / max(scale, 1e-12), -1e300)
