@@ -842,6 +842,7 @@ _MODE_MEANINGS = {
     "feedback": "as trained (u = u_fb + Σλu)",
     "feedforward": "K = 0: inverse models alone",
     "no_context": "no label: recognised priors",
+    "posture_baseline": "no label: nearest posture",
     "shuffled": "movements reordered",
     "shuffled_feedforward": "reordered, K = 0",
     "feedback_tuned": "as trained, K tuned",
@@ -884,6 +885,9 @@ def modes_table(summary: Summary | None, evaluation: EvalReport | None = None) -
                      "0.000", "", "", ""])
         rows.append(["no_context", _MODE_MEANINGS["no_context"], "", "", "", "", _num(summary.nmi_no_context),
                      _num(summary.boundary_f1_no_context), ""])
+        if summary.nmi_posture_baseline is not None:
+            rows.append(["posture_baseline", _MODE_MEANINGS["posture_baseline"], "", "", "", "",
+                         _num(summary.nmi_posture_baseline), _num(summary.boundary_f1_posture_baseline), ""])
         if summary.tracking_feedback_tuned_deg is not None:
             rows.append(["feedback_tuned", _MODE_MEANINGS["feedback_tuned"], _gain(summary.feedback_gain_tuned),
                          f"{summary.tracking_feedback_tuned_deg:.2f}", "", "", "", "", ""])

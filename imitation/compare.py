@@ -85,6 +85,8 @@ METRICS: tuple[tuple[str, str], ...] = (
     ("tuned_feedback_ratio", "each with its best K: tracking of the imitator / the feedback controller alone"),
     ("nmi_no_context", "NMI without the label (recognised priors), learning off"),
     ("boundary_f1_no_context", "boundary F1 without the label (recognised priors)"),
+    ("nmi_posture_baseline", "the same, recognition's baseline: the nearest trained posture's movement (leave one out)"),
+    ("boundary_f1_posture_baseline", "boundary F1 of that baseline"),
     ("feedback_only_mae_deg", "feedback controller alone, the experiment's K (°)"),
     ("feedback_gain", "baselines: the K chosen (1/s)"),
     ("feedback_ratio_fall", "feedback ratio, first 10 / last 10 epochs"),

@@ -32,8 +32,9 @@ from __future__ import annotations
 import numpy as np
 
 from .recognition import filter_log_evidence
+from .targets import Targets
 
-__all__ = ["VELOCITY_WEIGHT", "nearest_posture_responsibilities"]
+__all__ = ["VELOCITY_WEIGHT", "nearest_posture_movements", "nearest_posture_responsibilities"]
 
 #: w: the weight of the step's displacement against the posture in the step's features
 VELOCITY_WEIGHT = 3.0
@@ -106,3 +107,28 @@ def nearest_posture_responsibilities(reference: np.ndarray, reference_context: n
     scale = float(np.median(closest[np.isfinite(closest)])) if np.isfinite(closest).any() else 1.0
     evidence = np.where(np.isfinite(nearest), -nearest / max(scale, 1e-12), -1e300)
     return filter_log_evidence(evidence, switch_prob)
+
+
+def nearest_posture_movements(scale, trained: Targets, demo: Targets, switch_prob: float) -> np.ndarray:
+    """The baseline's movement at every step of ``demo``: an index into ``trained.labels``.
+
+    Parameters
+    ----------
+    scale
+        Angles → [0, 1] per joint (``Robot.scale``), over the targets' joints.
+    trained
+        The trained targets (with their labels).
+    demo
+        The demonstration, over the same joints.
+    switch_prob
+        α of the online filter.
+
+    Returns
+    -------
+    numpy.ndarray
+        (T,) int, the most responsible trained movement per step.
+    """
+    reference = scale(np.vstack([trained.initial[None, :], trained.angles]))
+    postures = scale(np.vstack([demo.initial[None, :], demo.angles]))
+    return nearest_posture_responsibilities(reference, trained.context, len(trained.labels), postures,
+                                            switch_prob).argmax(axis=1)

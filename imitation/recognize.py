@@ -38,7 +38,7 @@ from dance.core.rrd import close_rrd, log_states, open_rrd
 
 from .evaluate import movement_order, movement_segments, reorder_targets
 from .metrics import boundary_f1, change_points, nmi
-from .posture_baseline import VELOCITY_WEIGHT, nearest_posture_responsibilities
+from .posture_baseline import VELOCITY_WEIGHT, nearest_posture_movements
 from .recognition import DEFAULT_SETTINGS, RecognitionSettings, filter_responsibilities
 from .recording import module_color, movement_palette, robot_drawings
 from .rundir import RunDir
@@ -142,15 +142,6 @@ def _scores(winner: np.ndarray, named: np.ndarray, demo: Targets, tolerance: int
         "share_correct": float(np.mean(named == true_labels)) if known else None,
         "transitions": int(change_points(winner).size),
     }
-
-
-def _baseline(run, demo: Targets, settings: RecognitionSettings) -> np.ndarray:
-    """(T,) the baseline's movement per step: an index into the run's trained labels."""
-    scale = run.imitator.robot.scale
-    reference = scale(np.vstack([run.targets.initial[None, :], run.targets.angles]))
-    postures = scale(np.vstack([demo.initial[None, :], demo.angles]))
-    return nearest_posture_responsibilities(reference, run.targets.context, len(run.targets.labels), postures,
-                                            settings.switch_prob).argmax(axis=1)
 
 
 def _report(run, demo: Targets, lam: np.ndarray, baseline: np.ndarray, assignment: dict[str, int],
@@ -297,7 +288,7 @@ def recognize(run_dir: str | Path, target: str | Path | None = None, shuffle_see
     demo = _demonstration(run, target, shuffle_seed)
     fwd_sq, inv_sq = run.imitator.demonstration_evidence(demo)
     lam = filter_responsibilities(fwd_sq, inv_sq, settings)
-    baseline = _baseline(run, demo, settings)
+    baseline = nearest_posture_movements(run.imitator.robot.scale, run.targets, demo, settings.switch_prob)
     assignment = run.files.training_assignment() or {}
     stands_for = {m: label for label, m in assignment.items()}  # module → the movement it won in training
     report = _report(run, demo, lam, baseline, assignment, stands_for, settings, rrd)

@@ -157,6 +157,10 @@ class Summary(EpochHypotheses):
     feedback_share: float | None = None
     nmi_no_context: float | None = None
     boundary_f1_no_context: float | None = None
+    #: the same two for recognition's simple baseline on the trained targets: the movement of the
+    #: nearest trained posture, each step's own left out (imitation.posture_baseline)
+    nmi_posture_baseline: float | None = None
+    boundary_f1_posture_baseline: float | None = None
     #: the tracking with K = 0 on the movements in another order (seed 0 of
     #: ``curriculum.movement_order``, as `dance run`'s shuffled_feedforward mode); None for one movement
     tracking_shuffled_feedforward_deg: float | None = None

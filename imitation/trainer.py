@@ -75,7 +75,9 @@ from .curriculum import (
     movement_segments,
     reorder_targets,
 )
-from .metrics import detail_hypotheses, epoch_mode_numbers, tuned_feedback, tuned_ratio
+from .metrics import boundary_f1, detail_hypotheses, epoch_mode_numbers, nmi, tuned_feedback, tuned_ratio
+from .posture_baseline import nearest_posture_movements
+from .recognition import DEFAULT_SETTINGS
 from .recording import LiveRecording, write_recording
 from .rundir import RunDir, Summary, Timing, detail_epochs, metric_columns
 from .targets import Targets, load_targets
@@ -750,6 +752,7 @@ def summarise(run: Run, timing: Timing) -> Summary:
     tolerance = run.config.hypotheses.boundary_tolerance
     modes = {mode: epoch_mode_numbers(run.imitator.imitate(mode), run.targets, tolerance)
              for mode in ("feedback", "feedforward", "no_context")}  # learning off: the weights stay
+    posture = nearest_posture_movements(run.imitator.robot.scale, run.targets, run.targets, DEFAULT_SETTINGS.switch_prob)
     segments = len(movement_segments(run.targets.context))
     reordered = reorder_targets(run.targets, movement_order(segments, 0)) if segments > 1 else None
     shuffled_ff = (epoch_mode_numbers(run.imitator.imitate("feedforward", reordered), reordered, tolerance)
@@ -786,6 +789,8 @@ def summarise(run: Run, timing: Timing) -> Summary:
         feedback_share=modes["feedback"]["feedback_share"],
         nmi_no_context=modes["no_context"]["nmi_winner_context"],
         boundary_f1_no_context=modes["no_context"]["boundary_f1"],
+        nmi_posture_baseline=nmi(posture, run.targets.context),
+        boundary_f1_posture_baseline=boundary_f1(posture, run.targets.context, tolerance),
         tracking_shuffled_feedforward_deg=None if shuffled_ff is None else shuffled_ff["tracking_mae_deg"],
         forgetting_feedback_deg=forgetting.get("feedback"),
         forgetting_feedforward_deg=forgetting.get("feedforward"),
@@ -824,7 +829,8 @@ class TrainResult:
             f"  winner transitions {s.transitions}; responsibility predictor p mean {s.rp_mean:.3f}, "
             f"s.d. {s.rp_std:.3f}",
             f"  learning off: feedback share {s.feedback_share:.3f}; tracking with K = 0 "
-            f"{s.tracking_feedforward_deg:.2f} deg; NMI without the label {s.nmi_no_context:.2f}",
+            f"{s.tracking_feedforward_deg:.2f} deg; NMI without the label {s.nmi_no_context:.2f} (the nearest "
+            f"trained posture's: {s.nmi_posture_baseline:.2f})",
             f"  each with its best K: tracking {s.tracking_feedback_tuned_deg:.2f} deg (K {s.feedback_gain_tuned:g} 1/s); "
             f"feedback controller alone {s.tracking_feedback_only_tuned_deg:.2f} deg",
             f"  wrote {self.dir}/ ({RunDir.SUMMARY}, {RunDir.METRICS}, {RunDir.CHECKPOINT}, {RunDir.EPOCHS}/"

@@ -32,8 +32,11 @@ def ks_run(tmp_path_factory):
 
 def test_summary_and_eval_json_have_the_modes(ks_run):
     summary = json.loads((ks_run / "summary.json").read_text())
-    for key in ("tracking_feedforward_deg", "feedback_share", "nmi_no_context", "boundary_f1_no_context"):
+    for key in ("tracking_feedforward_deg", "feedback_share", "nmi_no_context", "boundary_f1_no_context",
+                "nmi_posture_baseline", "boundary_f1_posture_baseline"):
         assert summary[key] is not None, key
+    # the baseline recognises the Ks targets' two movements by posture, each step without itself
+    assert summary["nmi_posture_baseline"] > 0.5
     assert 0 < summary["feedback_share"] < 1 and summary["tracking_feedforward_deg"] > 0
     result = evaluate(ks_run, rrd=False)
     data = json.loads((ks_run / "eval.json").read_text())
