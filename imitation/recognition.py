@@ -111,7 +111,7 @@ class RecognitionSettings:
             raise ValueError(f"error_floor must be >= 0, got {self.error_floor}")
 
 
-#: the shipped α and κ (module docstring)
+#: the shipped α, κ and c (module docstring)
 DEFAULT_SETTINGS = RecognitionSettings()
 
 
@@ -259,7 +259,7 @@ def filter_responsibilities(fwd_sq: np.ndarray, inv_sq: np.ndarray,
     [0, 0, 1]
     """
     error = np.sqrt(fwd_sq * inv_sq)
-    floor = settings.error_floor * running_median(error.min(axis=1))[:, None] if len(error) else 0.0
+    floor = settings.error_floor * running_median(error.min(axis=1))[:, None]
     return filter_log_evidence(-settings.sharpness * np.log(error + floor + _EPS), settings.switch_prob)
 
 

@@ -144,12 +144,12 @@ def _scores(winner: np.ndarray, named: np.ndarray, demo: Targets, tolerance: int
     }
 
 
-def _report(run, demo: Targets, lam: np.ndarray, baseline: np.ndarray, assignment: dict[str, int],
-            stands_for: dict[int, str], settings: RecognitionSettings, recording: bool) -> dict:
+def _report(run, demo: Targets, lam: np.ndarray, baseline: np.ndarray, baseline_named: np.ndarray,
+            assignment: dict[str, int], stands_for: dict[int, str], settings: RecognitionSettings,
+            recording: bool) -> dict:
     winner = lam.argmax(axis=1)
     tolerance = run.config.hypotheses.boundary_tolerance
     named = np.array([stands_for.get(int(w), "") for w in winner], dtype=object)
-    trained = np.array(run.targets.labels, dtype=object)
     return {
         "experiment": run.config.experiment,
         "seed": run.config.run.seed,
@@ -163,7 +163,7 @@ def _report(run, demo: Targets, lam: np.ndarray, baseline: np.ndarray, assignmen
         "baseline": {
             "method": "the movement of the nearest trained posture (leave one out), filtered with the same switch_prob",
             "velocity_weight": VELOCITY_WEIGHT,
-            **_scores(baseline, trained[baseline], demo, tolerance, set(demo.labels) <= set(trained)),
+            **_scores(baseline, baseline_named, demo, tolerance, set(demo.labels) <= set(run.targets.labels)),
         },
         "files": {"table": CSV, "recording": RRD if recording else None},
     }
@@ -289,14 +289,15 @@ def recognize(run_dir: str | Path, target: str | Path | None = None, shuffle_see
     fwd_sq, inv_sq = run.imitator.demonstration_evidence(demo)
     lam = filter_responsibilities(fwd_sq, inv_sq, settings)
     baseline = nearest_posture_movements(run.imitator.robot.scale, run.targets, demo, settings.switch_prob)
+    baseline_named = np.array(run.targets.labels, dtype=object)[baseline]
     assignment = run.files.training_assignment() or {}
     stands_for = {m: label for label, m in assignment.items()}  # module → the movement it won in training
-    report = _report(run, demo, lam, baseline, assignment, stands_for, settings, rrd)
+    report = _report(run, demo, lam, baseline, baseline_named, assignment, stands_for, settings, rrd)
     folder = Path(out) if out is not None else run.files.path
     with OutputSet(folder) as files:
-        files.write_bytes(CSV, _csv_bytes(demo, lam, np.array(run.targets.labels, dtype=object)[baseline], stands_for))
+        files.write_bytes(CSV, _csv_bytes(demo, lam, baseline_named, stands_for))
         if rrd:
-            _write_recording(files.path(RRD), run, demo, lam, np.sqrt(fwd_sq * inv_sq),
-                             np.array(run.targets.labels, dtype=object)[baseline], stands_for, report)
+            _write_recording(files.path(RRD), run, demo, lam, np.sqrt(fwd_sq * inv_sq), baseline_named, stands_for,
+                             report)
         files.write_json(JSON, report)
     return Recognition(folder, report)
