@@ -96,7 +96,10 @@ before is so given to a module no learnt context owns (the thesis' future work: 
 learnt on single movements, then coordinated), and a learnt movement's module is kept
 out of a new movement's learning, which the likelihoods alone do not do when movements
 are learnt one after another (a trained forward model predicts a new movement better
-than an untrained one). F and N change only while learning.
+than an untrained one). F and N change only while learning. With an onset τ_γ
+(``ownership_onset`` > 0) the prior grows as γ_e = γ (1 − e^(−e/τ_γ)) over the epochs e learnt so
+far, so the modules first learn every movement together and the prior then parts them (for
+movements learnt together; docs/results.md, "Targets (issue 13)").
 
 Normalising the priors across modules (p^i / Σ_j p^j) is no variant: the common factor
 cancels in (5.3), so λ would not change.
@@ -277,7 +280,8 @@ FP_K_END, FP_K_EPOCHS = 12, 13
 FP_OWNERSHIP = 14
 FP_DT = 15
 FP_HEADROOM = 16
-N_FP = 17
+FP_OWNERSHIP_ONSET = 17
+N_FP = 18
 
 #: action-generation modes of the architecture itself (``Imitator.imitate``): name →
 #: (feedback controller on, predictors given the context)
@@ -321,8 +325,9 @@ class ArchitectureSpec:
         One of ``RP_INPUTS``.
     balance, usage_rate, sigma_start, sigma_epochs, switch_prior
         β, η, σ_0, τ and α of the variants (module docstring).
-    ownership
-        γ of the ownership prior (module docstring); 0: off.
+    ownership, ownership_onset
+        γ of the ownership prior (module docstring); 0: off. τ_γ of its onset (epochs); 0: γ
+        from the first epoch.
     command_noise, noise_seed
         σ_u (rad/s) of the motor noise added to the robot's command in learning epochs
         (module docstring, "Motor noise"), and its seed; 0: off.
@@ -368,6 +373,7 @@ class ArchitectureSpec:
     sigma_epochs: float = 1000.0  # τ of the annealing, in epochs
     switch_prior: float = 0.1  # α of the temporal prior
     ownership: float = 0.0  # γ of the ownership prior (0: off)
+    ownership_onset: float = 0.0  # τ_γ of its onset γ (1 − e^(−e/τ_γ)), in epochs (0: γ from the start)
     command_noise: float = 0.0  # σ_u (rad/s) of the motor noise while learning (0: off)
     adaptive_noise: bool = False  # σ_u,j = the RMS of u_fb,j in the last learning epoch (the learner's error)
     noise_seed: int = 0  # seed of the motor noise (the run's seed)
@@ -543,6 +549,7 @@ class ArchitectureSpec:
         fp[FP_K_END] = self.feedback_gain if self.feedback_gain_end is None else self.feedback_gain_end
         fp[FP_K_EPOCHS] = self.feedback_epochs
         fp[FP_OWNERSHIP] = self.ownership
+        fp[FP_OWNERSHIP_ONSET] = self.ownership_onset
         fp[FP_DT] = self.control_dt
         fp[FP_HEADROOM] = self.output_headroom
         return fp
@@ -882,6 +889,9 @@ def _priors(ip, fp, w, t, c, nc, log, a):
     beta, alpha = fp[FP_BALANCE], fp[FP_SWITCH]
     usage = ip[IP_STATE] + 1
     own = ip[IP_OWNERSHIP]
+    gamma = fp[FP_OWNERSHIP]
+    if c >= 0 and fp[FP_OWNERSHIP_ONSET] > 0.0:  # the onset γ_e = γ (1 − e^(−e/τ_γ)), e = epochs learnt so far
+        gamma *= 1.0 - math.exp(-w[ip[IP_STATE]] / fp[FP_OWNERSHIP_ONSET])
     for i in range(n):
         v = math.log(max(log.p[t, i], _TINY))
         if ip[IP_CONSCIENCE]:
@@ -889,7 +899,7 @@ def _priors(ip, fp, w, t, c, nc, log, a):
         if ip[IP_TEMPORAL] and t > 0:
             v += math.log(max((1.0 - alpha) * log.lam[t - 1, i] + alpha / n, _TINY))
         if c >= 0:
-            v -= fp[FP_OWNERSHIP] * _owned(w, own, n, nc, c, i)
+            v -= gamma * _owned(w, own, n, nc, c, i)
         a[i] = v
 
 

@@ -350,6 +350,9 @@ class ArchitectureSection:
     # λ there) has its prior scaled by exp(−γ·ownership), so a new movement goes to a free module;
     # "auto": J/2σ², more than any likelihood ratio (derived_ownership)
     ownership: float | str = field(default=0.0, metadata=meta(parse=_ownership, symbol="γ"))
+    # τ_γ (epochs) of the ownership prior's onset, γ·(1 − e^(−epoch/τ_γ)): the modules first learn every
+    # movement together, then the prior parts them (0: γ from the first epoch)
+    ownership_onset: float = field(default=0.0, metadata=meta(ge=0, symbol="τ_γ"))
     # σ_u (rad/s) of the motor noise added to the robot's command while learning (0: off);
     # "auto": per joint the RMS of the feedback command in the last learning epoch (the learner's error)
     command_noise: float | str = field(default=0.0, metadata=meta(parse=_command_noise, symbol="σ_u"))
@@ -775,6 +778,7 @@ def architecture_spec(config: ExperimentConfig, targets: Targets) -> Architectur
         sigma_epochs=a.sigma_epochs,
         switch_prior=a.switch_prior,
         ownership=a.ownership,
+        ownership_onset=a.ownership_onset,
         command_noise=0.0 if a.command_noise == "auto" else a.command_noise,
         adaptive_noise=a.command_noise == "auto",
         noise_seed=config.run.seed,

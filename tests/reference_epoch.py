@@ -117,7 +117,8 @@ def reference_epochs(spec: ArchitectureSpec, targets: Targets, w: np.ndarray, ep
             c = int(np.argmax(ctx[t])) if ctx[t].max() > 0.5 else -1
             if owned_mean is not None and c >= 0:  # ownership: −γ max over other seen contexts of F[c', i]
                 others = [k for k in range(C) if k != c and owned_steps[k] > 0]
-                a = a - spec.ownership * (owned_mean[others].max(axis=0) if others else np.zeros(n))
+                gamma = spec.ownership * (1.0 - math.exp(-epoch / spec.ownership_onset) if spec.ownership_onset > 0 else 1.0)
+                a = a - gamma * (owned_mean[others].max(axis=0) if others else np.zeros(n))
             evidence = np.zeros(n) if sq_prev is None else -sq_prev / (2 * sigma**2)  # t = 0: the priors alone
             lam = np.exp(a + evidence - np.max(a + evidence))
             lam /= lam.sum()
