@@ -146,8 +146,10 @@ def test_resumed_mid_curriculum_is_bit_identical(tmp_path, curriculum, sequentia
 
 def test_resumed_with_motor_noise_and_ownership_is_bit_identical(tmp_path):
     """The noise (drawn from the seed and the epoch) and the ownership means (kept with the
-    weights) continue after a kill exactly as in the whole run."""
-    sets = ("architecture.command_noise=0.5", "architecture.ownership=auto", "architecture.balance=0")
+    weights; its onset from the epoch count kept there too) continue after a kill exactly as in
+    the whole run."""
+    sets = ("architecture.command_noise=0.5", "architecture.ownership=auto", "architecture.ownership_onset=15",
+            "architecture.balance=0")
     args = ["ks", "--epochs", str(EPOCHS), "--detail-every", "10", "--set", "run.curriculum=sequential",
             "--set", "run.checkpoint_every=10", "--no-rrd", *(x for kv in sets for x in ("--set", kv))]
     killed = tmp_path / "killed"
