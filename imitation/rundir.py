@@ -536,7 +536,7 @@ class RunDir:
     def epochs_done(self) -> int:
         """Epochs in the checkpoint; 0 while there is none (or it is being replaced)."""
         try:
-            with np.load(self.checkpoint, allow_pickle=False) as z:
+            with open(self.checkpoint, "rb") as fh, np.load(fh, allow_pickle=False) as z:  # our handle: closed on a damaged file too
                 return int(z["epochs_done"])
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
             return 0

@@ -305,7 +305,7 @@ def _checkpoint_bytes(run: Run) -> bytes:
 def _read_checkpoint(files: RunDir) -> dict[str, np.ndarray]:
     path = files.checkpoint
     try:
-        with np.load(path, allow_pickle=False) as z:
+        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:  # our handle: closed on a damaged file too
             data = {k: z[k] for k in z.files}
     except FileNotFoundError:
         raise InputError(path, "no checkpoint in this run directory") from None
