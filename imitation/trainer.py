@@ -446,7 +446,8 @@ def train(
         atomic_write_text(files.config, to_toml(config))
         if progress:
             _say_if_compiling()
-            if config.run.curriculum == "sequential" and spec.n_modules > 1 and spec.ownership <= 0:
+            if config.run.curriculum == "sequential" and spec.n_modules > 1 and not (
+                    spec.ownership > 0 and spec.ownership_onset == 0 and spec.balance == 0):
                 print(SEQUENTIAL_NOTE, file=sys.stderr, flush=True)
         imitator = Imitator(spec, robot, targets, spec.init_weights(config.run.seed))
         _babble(imitator, config)
@@ -469,9 +470,11 @@ def train(
 COMPILING_NOTE = "compiling the training kernels (once per install, about 40 s)..."
 
 
-#: What a sequential run without the ownership prior says at its start (docs/results.md, "The ownership prior")
-SEQUENTIAL_NOTE = ("note: movements in sequence without the ownership prior: a new movement overwrites a learnt "
-                   "module (--set architecture.ownership=auto --set architecture.balance=0 keeps them apart)")
+#: What a sequential run says at its start unless the ownership prior acts from the first epoch and the
+#: conscience is off (docs/results.md, "The ownership prior")
+SEQUENTIAL_NOTE = ("note: movements in sequence keep their modules only with the ownership prior from the start and "
+                   "no conscience (--set architecture.ownership=auto --set architecture.ownership_onset=0 "
+                   "--set architecture.balance=0); otherwise a new movement overwrites a learnt module")
 
 
 def new_imitator(config: ExperimentConfig) -> Imitator:

@@ -188,8 +188,10 @@ def test_bad_curriculum_values_fail_in_one_line(tmp_path):
 
 def test_a_sequential_run_without_the_ownership_prior_says_how_to_keep_the_movements(tmp_path, capsys):
     sets = ["run.curriculum=sequential", "run.rrd=false"]
-    train(load_config("ks", sets, epochs=4), tmp_path / "plain", progress=True)
+    train(load_config("ks", sets, epochs=4), tmp_path / "plain", progress=True)  # the shipped onset and conscience
     assert SEQUENTIAL_NOTE in capsys.readouterr().err
-    owned = [*sets, "architecture.ownership=auto", "architecture.balance=0"]
+    train(load_config("ks", [*sets, "architecture.ownership=0"], epochs=4), tmp_path / "none", progress=True)
+    assert SEQUENTIAL_NOTE in capsys.readouterr().err
+    owned = [*sets, "architecture.ownership=auto", "architecture.ownership_onset=0", "architecture.balance=0"]
     train(load_config("ks", owned, epochs=4), tmp_path / "owned", progress=True)
     assert SEQUENTIAL_NOTE not in capsys.readouterr().err

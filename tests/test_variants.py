@@ -256,7 +256,8 @@ def test_ownership_is_reported_and_auto_is_the_likelihood_bound(tmp_path):
     lines = ownership_table(result.summary)  # what `dance analyze` prints
     assert lines[0].startswith("ownership prior") and len(lines) == 3 + len(owned)
     assert lines[3].startswith(run.targets.labels[0])
-    assert train(load_config("ks", ["run.rrd=false"], epochs=3), tmp_path / "off", progress=False).summary.ownership is None
+    off = load_config("ks", ["run.rrd=false", "architecture.ownership=0"], epochs=3)
+    assert train(off, tmp_path / "off", progress=False).summary.ownership is None
 
 
 def test_motor_noise_moves_the_robot_while_learning_only_and_repeats_with_its_seed():
