@@ -878,20 +878,17 @@ def _owned(w, own, n, nc, c, i):
 
 
 @numba.njit(cache=True)
-def _priors(ip, fp, w, t, c, nc, log, a):
+def _priors(ip, fp, w, t, c, nc, gamma, log, a):
     """log of the priors of (5.3) for a variant: log p_t^i − β log(n f^i) + log π_t^i − γ o_c^i.
 
     The conscience term (usages f^i in ``w`` at ``ip[IP_STATE] + 1``) when on; the
     temporal prior π_t^i = (1 − α) λ_{t−1}^i + α/n from t = 1 when on; the ownership
-    term when on and y_t is one-hot (c its context of nc, else −1).
+    term (γ_e = ``gamma``) when on and y_t is one-hot (c its context of nc, else −1).
     """
     n = ip[IP_MODULES]
     beta, alpha = fp[FP_BALANCE], fp[FP_SWITCH]
     usage = ip[IP_STATE] + 1
     own = ip[IP_OWNERSHIP]
-    gamma = fp[FP_OWNERSHIP]
-    if c >= 0 and fp[FP_OWNERSHIP_ONSET] > 0.0:  # the onset γ_e = γ (1 − e^(−e/τ_γ)), e = epochs learnt so far
-        gamma *= 1.0 - math.exp(-w[ip[IP_STATE]] / fp[FP_OWNERSHIP_ONSET])
     for i in range(n):
         v = math.log(max(log.p[t, i], _TINY))
         if ip[IP_CONSCIENCE]:
@@ -993,7 +990,7 @@ def _predict(w, nets, ip, fp, t, targets, targets_rad, context, prior, log, h_tm
 
 
 @numba.njit(cache=True, inline="always")  # inlined: as fast as one long body
-def _command(w, ip, fp, t, sigma, feedforward, c, nc, log, log_prior, ones, lik):
+def _command(w, ip, fp, t, sigma, gamma, feedforward, c, nc, log, log_prior, ones, lik):
     """(5.2) likelihoods of the predictions made at t − 1, (5.3) λ_t, (5.5) u_t = u_fb,t + Σ_i λ_t^i u_t^i.
 
     λ_t with the variant's priors; ``lik`` = l_t / Σ l_t for the ``likelihood`` target.
@@ -1003,7 +1000,7 @@ def _command(w, ip, fp, t, sigma, feedforward, c, nc, log, log_prior, ones, lik)
     if ip[IP_CONSCIENCE] == 0 and ip[IP_TEMPORAL] == 0 and ip[IP_OWNERSHIP] < 0:
         responsibilities(log.p[t], pred_prev, t > 0, sigma, log.lam[t])
     else:
-        _priors(ip, fp, w, t, c, nc, log, log_prior)
+        _priors(ip, fp, w, t, c, nc, gamma, log, log_prior)
         posterior(log_prior, pred_prev, t > 0, sigma, log.lam[t])
     if ip[IP_RP_TARGET] == RPT_LIKELIHOOD:
         responsibilities(ones, pred_prev, t > 0, sigma, lik)
@@ -1086,6 +1083,9 @@ def run_epoch(w, g, nets, ip, fp, targets, targets_rad, context, prior, noise, p
     sigma = fp[FP_SIGMA]
     if ip[IP_ANNEAL]:  # σ_e = σ + (σ_0 − σ) e^(−e/τ), e = epochs learnt so far
         sigma = sigma + (fp[FP_SIGMA_START] - sigma) * math.exp(-w[state] / fp[FP_SIGMA_EPOCHS])
+    gamma = fp[FP_OWNERSHIP]
+    if ip[IP_OWNERSHIP] >= 0 and fp[FP_OWNERSHIP_ONSET] > 0.0:  # the ownership prior's onset γ_e = γ (1 − e^(−e/τ_γ)), e = epochs learnt so far
+        gamma *= 1.0 - math.exp(-w[state] / fp[FP_OWNERSHIP_ONSET])
     gain = fp[FP_K]
     if ip[IP_FADE] and learn:  # K_e = K_end + (K − K_end) e^(−e/τ_K), e = epochs learnt so far
         gain = fp[FP_K_END] + (gain - fp[FP_K_END]) * math.exp(-w[state] / fp[FP_K_EPOCHS])
@@ -1111,7 +1111,7 @@ def run_epoch(w, g, nets, ip, fp, targets, targets_rad, context, prior, noise, p
     for t in range(targets.shape[0]):
         _predict(w, nets, ip, fp, t, targets, targets_rad, context, prior, log, h_tmp, y_tmp)
         c = _context_of(context[t]) if ip[IP_OWNERSHIP] >= 0 else -1  # y_t's context, for the ownership prior
-        _command(w, ip, fp, t, sigma, feedforward, c, context.shape[1], log, log_prior, ones, lik)
+        _command(w, ip, fp, t, sigma, gamma, feedforward, c, context.shape[1], log, log_prior, ones, lik)
         _forward_models(w, nets, ip, fp, t, log, h_tmp, y_tmp)
         # the plant: one control step (0.05 s, 13 substeps) with u_t; measure θ_{t+1}, x_{t+1}
         if noise.shape[0] > 0:  # motor noise: the robot receives u_t + ε_t
