@@ -248,11 +248,15 @@ def train(experiment: str | None, epochs: int | None, seed: int | None, out: Pat
               help="κ: power of the error in the likelihood (e + f + ε)^-κ.")
 @click.option("--error-floor", type=click.FloatRange(min=0.0), default=0.5, show_default=True,
               help="c: errors below c × the running median of the best module's error count as that floor (0: none).")
+@click.option("--motion-scale", type=click.FloatRange(min=0.0), default=1.0, show_default=True,
+              help="c_m: α falls as |Δ|² / (|Δ|² + (c_m × running median |Δ|)²) where the demonstrator "
+                   "hardly moves (0: α at every step).")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None, metavar="DIR",
               help="Where to write  [default: RUN_DIR]")
 @click.option("--no-rrd", is_flag=True, help="Do not write recognition.rrd.")
 def recognize_command(run_dir: Path, target: Path | None, shuffle_seed: int | None, switch_prob: float,
-                      sharpness: float, error_floor: float, out: Path | None, no_rrd: bool) -> None:
+                      sharpness: float, error_floor: float, motion_scale: float, out: Path | None,
+                      no_rrd: bool) -> None:
     """Recognition without the label: which module is responsible at every step of a demonstration.
 
     The trained architecture watches TARGET (a joint-angle CSV of `dance angles` over the
@@ -266,7 +270,8 @@ def recognize_command(run_dir: Path, target: Path | None, shuffle_seed: int | No
     from imitation.recognition import RecognitionSettings
     from imitation.recognize import recognize
 
-    settings = RecognitionSettings(switch_prob=switch_prob, sharpness=sharpness, error_floor=error_floor)
+    settings = RecognitionSettings(switch_prob=switch_prob, sharpness=sharpness, error_floor=error_floor,
+                                   motion_scale=motion_scale)
     _echo_summary(recognize(run_dir, target, shuffle_seed, out, settings, rrd=not no_rrd).summary_lines())
 
 

@@ -203,7 +203,13 @@ from dance.core.compat_mujoco import data_address, mj_step_address, model_addres
 from sim.robot import Robot
 
 from .networks import NetShape, add_direct, direct_backward, elman_backward, elman_forward, n_params
-from .recognition import DEFAULT_SETTINGS, RecognitionSettings, filter_responsibilities, module_evidence
+from .recognition import (
+    DEFAULT_SETTINGS,
+    RecognitionSettings,
+    demonstration_motion,
+    filter_responsibilities,
+    module_evidence,
+)
 from .targets import Targets
 
 __all__ = [
@@ -1341,7 +1347,8 @@ class Imitator:
         np.ndarray
             (T, n) λ_t of the demonstration, from the modules' own inverse and forward models.
         """
-        return filter_responsibilities(*self.demonstration_evidence(targets), settings)
+        return filter_responsibilities(*self.demonstration_evidence(targets), settings,
+                                       demonstration_motion(self._demonstration(targets)))
 
     def demonstration_evidence(self, targets: Targets | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Every module's forward and inverse errors along the targets (``recognition.module_evidence``).
@@ -1356,12 +1363,20 @@ class Imitator:
         tuple of np.ndarray
             (T, n) e_f and (T, n) e_u; the demonstration is ``targets.initial``, then the targets.
         """
-        targets, scaled, _, _, _ = self._bound(targets)
-        demo = np.vstack([self.robot.scale(targets.initial)[None, :], scaled])
+        demo = self._demonstration(targets)
         memory = (NETWORK_KINDS[FWD] in self.spec.memory, NETWORK_KINDS[INV] in self.spec.memory)
         return module_evidence(self.weights, self._nets, self.spec.output_gain, demo, self._plant.span,
                                self.robot.control_dt, memory, self.spec.inverse_input == "change", self.spec.output_headroom,
                                self.spec.skip_offset)
+
+    def demonstration_motion(self, targets: Targets | None = None) -> np.ndarray:
+        """(T,) the demonstrator's motion |d_t+1 − d_t| in the scaled postures (``recognition.demonstration_motion``)."""
+        return demonstration_motion(self._demonstration(targets))
+
+    def _demonstration(self, targets: Targets | None) -> np.ndarray:
+        """(T + 1, J) the demonstration watched: ``targets.initial``, then the targets, scaled to [0, 1]."""
+        targets, scaled, _, _, _ = self._bound(targets)
+        return np.vstack([self.robot.scale(targets.initial)[None, :], scaled])
 
     def imitate(self, mode: str, targets: Targets | None = None) -> EpochLog:
         """One action-generation epoch (learning off) in one of ``TEST_MODES``.

@@ -53,12 +53,21 @@ while a movement's start, where errors are large, decides as before. The floor f
 the demonstration (the running median of the best module's error so far), so it is
 causal and needs no scale.
 
-The direction's form and the defaults of α, κ and c were chosen by the mean of NMI and
+Why the switching follows the motion, α_t = α |Δ_t|² / (|Δ_t|² + (c_m · median_{s ≤ t} |Δ_s|)²)
+(c_m = ``motion_scale``): a demonstrator changes movement by moving. Where it holds a posture
+or slows into one, every module's models predict a near-standstill, and the one that learnt
+the most rest predicts it best — the tennis serve's long preparation module took the slow
+tail of every follow-through, a K's module the other K's return to rest, YMCA's modules
+flickered in the letters' holds. The gate lets the module in charge keep such steps while a
+movement's start, which moves, switches as before. Its scale is the running median of the
+motion, so it is causal and needs no unit.
+
+The direction's form and the defaults of α, κ, c and c_m were chosen by the mean of NMI and
 boundary F1 over the shipped runs of Ks, the cheerleader and YMCA, trained and reordered
 sequences (docs/results.md, "Recognition without the label"); they are not fitted to one
 dance. κ was chosen again (4 → 2, the same grid and groups) when the shipped settings changed
 to the inverse models' change input and the joins-sized motor noise; c (0.5, of 0–2) with the
-inverse models' direct weights.
+inverse models' direct weights; c_m (1, of 0–5) with the ownership prior's onset, α, κ and c kept.
 
 The architecture uses it when it acts without the label (``Imitator.recognised_priors``,
 ``Imitator.imitate("no_context")``): the recognised λ replaces the predictors' priors p in
@@ -75,8 +84,8 @@ import numpy as np
 
 from .networks import add_direct, elman_forward
 
-__all__ = ["DEFAULT_SETTINGS", "RecognitionSettings", "filter_log_evidence", "filter_responsibilities", "module_evidence",
-           "running_median"]
+__all__ = ["DEFAULT_SETTINGS", "RecognitionSettings", "demonstration_motion", "filter_log_evidence", "filter_responsibilities",
+           "module_evidence", "running_median", "switching_probabilities"]
 
 #: added to the errors before the power law, so a perfect prediction stays finite
 _EPS = 1e-12
@@ -84,7 +93,7 @@ _EPS = 1e-12
 
 @dataclass(frozen=True)
 class RecognitionSettings:
-    """The two numbers of the online filter (module docstring).
+    """The numbers of the online filter (module docstring).
 
     Parameters
     ----------
@@ -96,11 +105,15 @@ class RecognitionSettings:
     error_floor
         c: the floor f_t is c times the running median of the best module's error (≥ 0;
         0: no floor, every ratio of errors counts).
+    motion_scale
+        c_m: the switching probability falls where the demonstrator hardly moves,
+        α_t = α |Δ_t|² / (|Δ_t|² + (c_m · median_{s ≤ t} |Δ_s|)²) (≥ 0; 0: α at every step).
     """
 
     switch_prob: float = 0.3
     sharpness: float = 2.0
     error_floor: float = 0.5
+    motion_scale: float = 1.0
 
     def __post_init__(self) -> None:
         if not 0.0 < self.switch_prob <= 1.0:
@@ -109,9 +122,11 @@ class RecognitionSettings:
             raise ValueError(f"sharpness must be > 0, got {self.sharpness}")
         if not self.error_floor >= 0.0:
             raise ValueError(f"error_floor must be >= 0, got {self.error_floor}")
+        if not self.motion_scale >= 0.0:
+            raise ValueError(f"motion_scale must be >= 0, got {self.motion_scale}")
 
 
-#: the shipped α, κ and c (module docstring)
+#: the shipped α, κ, c and c_m (module docstring)
 DEFAULT_SETTINGS = RecognitionSettings()
 
 
@@ -237,7 +252,8 @@ def module_evidence(weights: np.ndarray, nets: np.ndarray, output_gain: float, d
 
 
 def filter_responsibilities(fwd_sq: np.ndarray, inv_sq: np.ndarray,
-                            settings: RecognitionSettings = DEFAULT_SETTINGS) -> np.ndarray:
+                            settings: RecognitionSettings = DEFAULT_SETTINGS,
+                            motion: np.ndarray | None = None) -> np.ndarray:
     """The online responsibilities λ_t from the errors (module docstring's filter).
 
     Parameters
@@ -245,7 +261,11 @@ def filter_responsibilities(fwd_sq: np.ndarray, inv_sq: np.ndarray,
     fwd_sq, inv_sq
         (T, n) the forward and inverse errors of ``module_evidence``.
     settings
-        α and κ.
+        α, κ, c and c_m.
+    motion
+        (T,) the demonstrator's motion |Δ_t| = |d_{t+1} − d_t| (``demonstration_motion``),
+        which gates the switching (``switching_probabilities``); None: not known, α at
+        every step.
 
     Returns
     -------
@@ -257,10 +277,67 @@ def filter_responsibilities(fwd_sq: np.ndarray, inv_sq: np.ndarray,
     >>> e = np.array([[1e-4, 1e-2], [1e-4, 1e-2], [1e-2, 1e-4]])
     >>> filter_responsibilities(e, e).argmax(axis=1).tolist()
     [0, 0, 1]
+    >>> filter_responsibilities(e, e, motion=np.array([1.0, 1.0, 0.0])).argmax(axis=1).tolist()  # no switch in a hold
+    [0, 0, 0]
     """
     error = np.sqrt(fwd_sq * inv_sq)
     floor = settings.error_floor * running_median(error.min(axis=1))[:, None]
-    return filter_log_evidence(-settings.sharpness * np.log(error + floor + _EPS), settings.switch_prob)
+    alpha = (settings.switch_prob if motion is None
+             else switching_probabilities(motion, settings.switch_prob, settings.motion_scale))
+    return filter_log_evidence(-settings.sharpness * np.log(error + floor + _EPS), alpha)
+
+
+def demonstration_motion(demo: np.ndarray) -> np.ndarray:
+    """|Δ_t| = |d_{t+1} − d_t|: how far the demonstrator moves at each step.
+
+    Parameters
+    ----------
+    demo
+        (T + 1, J) the demonstration's postures, scaled to [0, 1] like the states.
+
+    Returns
+    -------
+    numpy.ndarray
+        (T,) the length of each step's move.
+    """
+    return np.linalg.norm(np.diff(np.asarray(demo, dtype=np.float64), axis=0), axis=1)
+
+
+def switching_probabilities(motion: np.ndarray, switch_prob: float, motion_scale: float) -> np.ndarray:
+    """α_t = α |Δ_t|² / (|Δ_t|² + (c_m · median_{s ≤ t} |Δ_s|)²) per step (module docstring).
+
+    Why: another module may take over as the demonstrator moves; where it holds a
+    posture or slows into one, the modules' errors differ by what each predicts of
+    a standstill, and the module that learnt the most rest wins the end of every
+    movement (the tennis serve's follow-through, a K's return to rest). The gate keeps
+    the module in charge there. The scale is the running median of the motion, so it is
+    causal and needs no unit.
+
+    Parameters
+    ----------
+    motion
+        (T,) |Δ_t| (``demonstration_motion``).
+    switch_prob
+        α, the probability of a switch at the usual motion and above.
+    motion_scale
+        c_m (≥ 0); 0: α at every step.
+
+    Returns
+    -------
+    numpy.ndarray
+        (T,) α_t; 0 where nothing has moved yet (0/0).
+
+    Examples
+    --------
+    >>> switching_probabilities(np.array([1.0, 1.0, 0.0, 2.0]), 0.3, 1.0).round(3).tolist()
+    [0.15, 0.15, 0.0, 0.24]
+    """
+    motion = np.asarray(motion, dtype=np.float64)
+    if motion_scale == 0.0:
+        return np.full(motion.shape, float(switch_prob))
+    m2, s2 = motion**2, (motion_scale * running_median(motion)) ** 2
+    total = m2 + s2
+    return switch_prob * np.divide(m2, total, out=np.zeros_like(m2), where=total > 0.0)
 
 
 def running_median(values: np.ndarray) -> np.ndarray:
@@ -297,7 +374,7 @@ def running_median(values: np.ndarray) -> np.ndarray:
     return out
 
 
-def filter_log_evidence(evidence: np.ndarray, switch_prob: float) -> np.ndarray:
+def filter_log_evidence(evidence: np.ndarray, switch_prob: float | np.ndarray) -> np.ndarray:
     """The online filter λ^i_t ∝ π^i_t exp(evidence^i_t) of the module docstring.
 
     Parameters
@@ -305,7 +382,8 @@ def filter_log_evidence(evidence: np.ndarray, switch_prob: float) -> np.ndarray:
     evidence
         (T, n) the log-likelihood of each of n hypotheses (modules, or movements) per step.
     switch_prob
-        α: the probability per step that another hypothesis takes over.
+        α: the probability per step that another hypothesis takes over; one number, or
+        (T,) one per step (``switching_probabilities``).
 
     Returns
     -------
@@ -313,10 +391,11 @@ def filter_log_evidence(evidence: np.ndarray, switch_prob: float) -> np.ndarray:
         (T, n) λ_t, each row summing to 1.
     """
     steps, n = evidence.shape
+    alpha = np.broadcast_to(np.asarray(switch_prob, dtype=np.float64), (steps,))
     lam = np.empty((steps, n))
     prev = np.full(n, 1.0 / n)
     for t in range(steps):
-        a = np.log((1.0 - switch_prob) * prev + switch_prob / n) + evidence[t]
+        a = np.log((1.0 - alpha[t]) * prev + alpha[t] / n) + evidence[t]
         a = np.exp(a - a.max())
         prev = lam[t] = a / a.sum()
     return lam

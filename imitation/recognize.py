@@ -161,7 +161,7 @@ def _report(run, demo: Targets, lam: np.ndarray, baseline: np.ndarray, baseline_
         "training_assignment": assignment,
         "settings": asdict(settings),
         "baseline": {
-            "method": "the movement of the nearest trained posture (leave one out), filtered with the same switch_prob",
+            "method": "the movement of the nearest trained posture (leave one out), filtered with the same switch_prob at every step",
             "velocity_weight": VELOCITY_WEIGHT,
             **_scores(baseline, baseline_named, demo, tolerance, set(demo.labels) <= set(run.targets.labels)),
         },
@@ -287,7 +287,7 @@ def recognize(run_dir: str | Path, target: str | Path | None = None, shuffle_see
         raise InputError(run.files.checkpoint, "no epoch trained yet; nothing to recognise with")
     demo = _demonstration(run, target, shuffle_seed)
     fwd_sq, inv_sq = run.imitator.demonstration_evidence(demo)
-    lam = filter_responsibilities(fwd_sq, inv_sq, settings)
+    lam = filter_responsibilities(fwd_sq, inv_sq, settings, run.imitator.demonstration_motion(demo))
     baseline = nearest_posture_movements(run.imitator.robot.scale, run.targets, demo, settings.switch_prob)
     baseline_named = np.array(run.targets.labels, dtype=object)[baseline]
     assignment = run.files.training_assignment() or {}

@@ -15,10 +15,12 @@ from imitation.config import load_config
 from imitation.posture_baseline import VELOCITY_WEIGHT, nearest_posture_responsibilities
 from imitation.recognition import (
     RecognitionSettings,
+    demonstration_motion,
     filter_log_evidence,
     filter_responsibilities,
     module_evidence,
     running_median,
+    switching_probabilities,
 )
 from imitation.recognize import APPLICATION_ID, recognize, switch_latencies
 from imitation.trainer import load_run, train
@@ -131,6 +133,8 @@ def test_filter_follows_the_evidence_with_a_switch_penalty():
         RecognitionSettings(switch_prob=0.0)
     with pytest.raises(ValueError, match="error_floor"):
         RecognitionSettings(error_floor=-0.1)
+    with pytest.raises(ValueError, match="motion_scale"):
+        RecognitionSettings(motion_scale=-0.1)
 
 
 def test_the_error_floor_keeps_the_module_in_charge_through_a_hold():
@@ -150,6 +154,30 @@ def test_the_error_floor_keeps_the_module_in_charge_through_a_hold():
     np.testing.assert_allclose(running_median(values), [np.median(values[:t + 1]) for t in range(101)])
 
 
+def test_the_module_in_charge_keeps_a_slow_end_and_a_moving_change_switches():
+    """A movement (module 0 best) slows into a rest that module 1 predicts better (its movement is all
+    rest): without the motion gate module 1 takes the slow end, with it module 0 keeps it; a change
+    that moves switches at once, with the gate as without it."""
+    moving, slow, change = np.tile([1e-4, 1e-2], (20, 1)), np.tile([5e-5, 2e-5], (8, 1)), np.tile([1e-2, 1e-4], (5, 1))
+    e = np.vstack([moving, slow, change])
+    motion = np.r_[np.full(20, 0.1), np.full(8, 0.01), np.full(5, 0.1)]  # the slow end: a tenth of the usual motion
+    ungated = filter_responsibilities(e, e).argmax(axis=1)
+    gated = filter_responsibilities(e, e, motion=motion).argmax(axis=1)
+    assert (ungated[21:28] == 1).all()
+    assert gated.tolist() == [0] * 28 + [1] * 5
+    off = filter_responsibilities(e, e, RecognitionSettings(motion_scale=0.0), motion=motion)
+    np.testing.assert_array_equal(off, filter_responsibilities(e, e))  # c_m = 0: α at every step
+    # α_t = α |Δ|² / (|Δ|² + (c_m median_s≤t |Δ_s|)²), and 0 before anything moved
+    alpha = switching_probabilities(np.array([0.0, 2.0, 1.0, 0.0, 4.0]), 0.3, 0.5)
+    med = np.array([0.0, 1.0, 1.0, 0.5, 1.0])
+    m = np.array([0.0, 2.0, 1.0, 0.0, 4.0])
+    np.testing.assert_allclose(alpha, 0.3 * np.divide(m**2, m**2 + (0.5 * med) ** 2, out=np.zeros(5), where=m > 0))
+    demo = np.array([[0.0, 0.0], [3.0, 4.0], [3.0, 4.0]])
+    np.testing.assert_allclose(demonstration_motion(demo), [5.0, 0.0])
+    lam = filter_log_evidence(np.log(e), np.full(len(e), 0.3))
+    np.testing.assert_allclose(lam, filter_log_evidence(np.log(e), 0.3))  # an α per step, or one for all
+
+
 def test_bad_targets_and_options_are_one_line(ks_run, tmp_path):
     wrong = tmp_path / "wrong.angles.csv"
     wrong.write_text("time,step,r_elbow_x,context\n0,0,0.1,a\n")
@@ -158,6 +186,7 @@ def test_bad_targets_and_options_are_one_line(ks_run, tmp_path):
         ((tmp_path / "nope.csv",), "nope.csv"),
         ((wrong, "--shuffle", "1"), "--shuffle"),
         (("--switch-prob", "0",), "--switch-prob"),
+        (("--motion-scale", "-1",), "--motion-scale"),
     ):
         proc = subprocess.run(dance_command("recognize", ks_run, *args, "--out", tmp_path / "o"),
                               capture_output=True, text=True, env=dance_env())
