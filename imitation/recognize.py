@@ -10,7 +10,8 @@ Outputs, written together and atomically (``RUN_DIR`` or ``out``), the JSON last
 
 ``recognition.csv``   step, true movement, winner, the movement the winner stands for
                       (the training assignment: the movement it won most of, from
-                      summary.json), the baseline's movement, λ per module
+                      summary.json), the baseline's movement, λ per module, and
+                      ``switch_prob``: the step's α_t, lower where the demonstrator hardly moves
 ``recognition.rrd``   the demonstrator coloured by the recognised module, true, recognised
                       and baseline movement as state timelines, λ and the evidence per module
 ``recognition.json``  ``nmi_winner_context``, ``boundary_f1``, ``switch_latency_steps``
@@ -20,7 +21,7 @@ Outputs, written together and atomically (``RUN_DIR`` or ``out``), the JSON last
                       stands for the true movement), the settings and the epoch of the
                       weights (``trained_epochs``), and ``baseline``: the same numbers for
                       the simple baseline a reviewer would try first — the movement of the
-                      nearest trained posture, filtered alike (``imitation.posture_baseline``)
+                      nearest trained posture, filtered with α at every step (``imitation.posture_baseline``)
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ from dance.core.rrd import close_rrd, log_states, open_rrd
 from .evaluate import movement_order, movement_segments, reorder_targets
 from .metrics import boundary_f1, change_points, nmi
 from .posture_baseline import VELOCITY_WEIGHT, nearest_posture_movements
-from .recognition import DEFAULT_SETTINGS, RecognitionSettings, filter_responsibilities
+from .recognition import DEFAULT_SETTINGS, RecognitionSettings, filter_responsibilities, switching_probabilities
 from .recording import module_color, movement_palette, robot_drawings
 from .rundir import RunDir
 from .targets import Targets, read_angles_csv
@@ -169,13 +170,15 @@ def _report(run, demo: Targets, lam: np.ndarray, baseline: np.ndarray, baseline_
     }
 
 
-def _csv_bytes(demo: Targets, lam: np.ndarray, baseline_named: np.ndarray, stands_for: dict[int, str]) -> bytes:
+def _csv_bytes(demo: Targets, lam: np.ndarray, alpha: np.ndarray, baseline_named: np.ndarray,
+               stands_for: dict[int, str]) -> bytes:
     n = lam.shape[1]
-    lines = ["step,movement,winner,winner_movement,baseline_movement," + ",".join(f"lambda_{i}" for i in range(n))]
+    lines = ["step,movement,winner,winner_movement,baseline_movement,"
+             + ",".join(f"lambda_{i}" for i in range(n)) + ",switch_prob"]
     for t, (c, row) in enumerate(zip(demo.context, lam)):
         w = int(row.argmax())
         lines.append(f"{t},{demo.labels[c]},{w},{stands_for.get(w, '')},{baseline_named[t]},"
-                     + ",".join(f"{v:.6g}" for v in row))
+                     + ",".join(f"{v:.6g}" for v in row) + f",{alpha[t]:.6g}")
     return ("\n".join(lines) + "\n").encode()
 
 
@@ -287,7 +290,9 @@ def recognize(run_dir: str | Path, target: str | Path | None = None, shuffle_see
         raise InputError(run.files.checkpoint, "no epoch trained yet; nothing to recognise with")
     demo = _demonstration(run, target, shuffle_seed)
     fwd_sq, inv_sq = run.imitator.demonstration_evidence(demo)
-    lam = filter_responsibilities(fwd_sq, inv_sq, settings, run.imitator.demonstration_motion(demo))
+    motion = run.imitator.demonstration_motion(demo)
+    lam = filter_responsibilities(fwd_sq, inv_sq, settings, motion)
+    alpha = switching_probabilities(motion, settings.switch_prob, settings.motion_scale)
     baseline = nearest_posture_movements(run.imitator.robot.scale, run.targets, demo, settings.switch_prob)
     baseline_named = np.array(run.targets.labels, dtype=object)[baseline]
     assignment = run.files.training_assignment() or {}
@@ -295,7 +300,7 @@ def recognize(run_dir: str | Path, target: str | Path | None = None, shuffle_see
     report = _report(run, demo, lam, baseline, baseline_named, assignment, stands_for, settings, rrd)
     folder = Path(out) if out is not None else run.files.path
     with OutputSet(folder) as files:
-        files.write_bytes(CSV, _csv_bytes(demo, lam, baseline_named, stands_for))
+        files.write_bytes(CSV, _csv_bytes(demo, lam, alpha, baseline_named, stands_for))
         if rrd:
             _write_recording(files.path(RRD), run, demo, lam, np.sqrt(fwd_sq * inv_sq), baseline_named, stands_for,
                              report)

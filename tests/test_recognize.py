@@ -44,6 +44,8 @@ def test_recognition_names_the_movements_from_the_models_alone(ks_run, tmp_path)
     lam = table[["lambda_0", "lambda_1"]].to_numpy()
     np.testing.assert_allclose(lam.sum(axis=1), 1.0, atol=1e-5)
     assert (table["winner"].to_numpy() == lam.argmax(axis=1)).all()
+    alpha = table["switch_prob"].to_numpy()  # α_t: the filter's switching, gated by the motion
+    assert ((alpha >= 0) & (alpha <= 0.3 + 1e-9)).all() and alpha.min() < 0.15 < alpha.max()
     # the baseline beside it: the nearest trained posture's movement, scored the same way
     baseline = report["baseline"]
     assert 0.0 <= baseline["nmi_winner_context"] <= 1.0 and len(baseline["latencies"]) == 1
