@@ -13,7 +13,8 @@ Outputs, written together and atomically (``RUN_DIR`` or ``out``), the JSON last
                       summary.json), the baseline's movement, λ per module, and
                       ``switch_prob``: the step's α_t, lower where the demonstrator hardly moves
 ``recognition.rrd``   the demonstrator coloured by the recognised module, true, recognised
-                      and baseline movement as state timelines, λ and the evidence per module
+                      and baseline movement as state timelines, λ and the evidence per module,
+                      α_t
 ``recognition.json``  ``nmi_winner_context``, ``boundary_f1``, ``switch_latency_steps``
                       (median over the movement changes of the steps to the nearest winner
                       change, early or late, within half a movement; ``switch_latencies``),
@@ -193,7 +194,8 @@ def _blueprint(n: int) -> rrb.Blueprint:
                                   eye_controls=rrb.EyeControls3D(position=(4.0, 0.55, 1.6), look_target=(0.0, 0.55, 1.0),
                                                                  eye_up=(0, 0, 1))),
                 rrb.TextDocumentView(name="recognition", origin="/recognition/about"),
-                row_shares=[3, 1],
+                plot("switching probability α_t: low where the demonstrator hardly moves", "switch_prob"),
+                row_shares=[5, 3, 2],
             ),
             rrb.Vertical(
                 rrb.StateTimelineView(name="true movement / recognised (module's movement) / baseline (nearest posture)",
@@ -223,7 +225,7 @@ def _about(report: dict) -> str:
     ])
 
 
-def _write_recording(path: Path, run, demo: Targets, lam: np.ndarray, evidence: np.ndarray,
+def _write_recording(path: Path, run, demo: Targets, lam: np.ndarray, evidence: np.ndarray, alpha: np.ndarray,
                      baseline: np.ndarray, stands_for: dict[int, str], report: dict) -> None:
     n = lam.shape[1]
     rec = open_rrd(path, _blueprint(n), application_id=APPLICATION_ID,
@@ -237,6 +239,9 @@ def _write_recording(path: Path, run, demo: Targets, lam: np.ndarray, evidence: 
         rec.log(f"step/{entity}", rr.SeriesLines(colors=colors, names=[f"module {i}" for i in range(n)]), static=True)
         rec.send_columns(f"step/{entity}", indexes=[rr.TimeColumn("step", sequence=step)],
                          columns=rr.Scalars.columns(scalars=values))
+    rec.log("step/switch_prob", rr.SeriesLines(colors=[(200, 200, 200)], names=["α_t"]), static=True)
+    rec.send_columns("step/switch_prob", indexes=[rr.TimeColumn("step", sequence=step)],
+                     columns=rr.Scalars.columns(scalars=alpha))
     true = np.array(demo.labels, dtype=object)[demo.context]
     winner = lam.argmax(axis=1)
     named = np.array([f"module {w}" + (f" ({stands_for[w]})" if w in stands_for else "") for w in winner], dtype=object)
@@ -302,7 +307,7 @@ def recognize(run_dir: str | Path, target: str | Path | None = None, shuffle_see
     with OutputSet(folder) as files:
         files.write_bytes(CSV, _csv_bytes(demo, lam, alpha, baseline_named, stands_for))
         if rrd:
-            _write_recording(files.path(RRD), run, demo, lam, np.sqrt(fwd_sq * inv_sq), baseline_named, stands_for,
+            _write_recording(files.path(RRD), run, demo, lam, np.sqrt(fwd_sq * inv_sq), alpha, baseline_named, stands_for,
                              report)
         files.write_json(JSON, report)
     return Recognition(folder, report)

@@ -59,7 +59,7 @@ def test_recognition_names_the_movements_from_the_models_alone(ks_run, tmp_path)
         entities.add(chunk.entity_path)
         timelines.update(chunk.timeline_names)
     assert timelines == {"step"}
-    assert {"/step/lambda", "/step/evidence", "/step/movement/true", "/step/movement/recognised",
+    assert {"/step/lambda", "/step/evidence", "/step/switch_prob", "/step/movement/true", "/step/movement/recognised",
             "/step/movement/baseline"} <= entities
     # reordered: the other movement first, scored against its own labels
     shuffled = recognize(ks_run, shuffle_seed=0, out=tmp_path / "shuffled", rrd=False).report
