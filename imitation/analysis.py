@@ -842,6 +842,7 @@ _MODE_MEANINGS = {
     "feedback": "as trained (u = u_fb + Σλu)",
     "feedforward": "K = 0: inverse models alone",
     "no_context": "no label: recognised priors",
+    "no_context_feedforward": "no label, K = 0",
     "posture_baseline": "no label: nearest posture",
     "shuffled": "movements reordered",
     "shuffled_feedforward": "reordered, K = 0",

@@ -182,7 +182,9 @@ as trained (``feedback``), with K = 0 so the command is Σ_i λ_t^i u_t^i alone
 (``feedforward``: what the inverse models have learnt), or without the label
 (``no_context``: the predictors get the constant control input (1/C, …, 1/C) and their
 priors p_t are replaced by the responsibilities the architecture recognises from the
-demonstration with its own inverse and forward models, ``imitation.recognition``). K, the
+demonstration with its own inverse and forward models, ``imitation.recognition``), or both
+(``no_context_feedforward``: neither the label nor the feedback, the imitator's own skill
+alone). K, the
 context and the priors are arguments of the epoch (``Imitator.epoch(feedback_gain=...,
 context=..., prior=...)`` passes them to ``run_epoch``), so training is untouched by them.
 """
@@ -295,6 +297,7 @@ TEST_MODES: dict[str, tuple[bool, bool]] = {
     "feedback": (True, True),  # as trained: u = u_fb + Σ λ u^i
     "feedforward": (False, True),  # K = 0: the commands of the inverse models alone
     "no_context": (True, False),  # no label: the priors are the responsibilities recognised from the demonstration
+    "no_context_feedforward": (False, False),  # neither: K = 0 on the recognised priors, the imitator's own skill
 }
 
 #: smallest prior used in log(p): keeps λ defined when a predictor outputs exactly 0

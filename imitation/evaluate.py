@@ -27,7 +27,9 @@ runs one action-generation epoch in each mode and records ``rundir.ModeNumbers``
 ``feedback`` (the architecture as trained), ``feedforward`` (K = 0: the commands of the
 inverse models alone, so the tracking is the learnt skill's), ``no_context`` (no label:
 the predictors get the constant control input (1/C, …, 1/C) and their priors are the
-responsibilities recognised from the demonstration, ``imitation.recognition``), and ``shuffled`` / ``shuffled_feedforward`` (the same two on
+responsibilities recognised from the demonstration, ``imitation.recognition``),
+``no_context_feedforward`` (neither the label nor the feedback: what the imitator does on
+its own), and ``shuffled`` / ``shuffled_feedforward`` (the first two on
 the movements reordered with ``seed``, as ``shuffle`` reorders them; left out for a target
 of one movement). NMI and boundary F1 score the winners against the true movements.
 Two more (``TUNED_MODES``) give the imitator and the feedback controller alone the same
@@ -101,6 +103,7 @@ MODES: dict[str, tuple[str, bool]] = {
     "feedback": ("feedback", False),
     "feedforward": ("feedforward", False),
     "no_context": ("no_context", False),
+    "no_context_feedforward": ("no_context_feedforward", False),
     "shuffled": ("feedback", True),
     "shuffled_feedforward": ("feedforward", True),
 }

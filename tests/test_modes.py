@@ -40,8 +40,8 @@ def test_summary_and_eval_json_have_the_modes(ks_run):
     assert 0 < summary["feedback_share"] < 1 and summary["tracking_feedforward_deg"] > 0
     result = evaluate(ks_run, rrd=False)
     data = json.loads((ks_run / "eval.json").read_text())
-    assert [*MODES, *TUNED_MODES] == ["feedback", "feedforward", "no_context", "shuffled", "shuffled_feedforward",
-                                      "feedback_tuned", "feedback_only_tuned"]
+    assert [*MODES, *TUNED_MODES] == ["feedback", "feedforward", "no_context", "no_context_feedforward", "shuffled",
+                                      "shuffled_feedforward", "feedback_tuned", "feedback_only_tuned"]
     assert sorted(data["modes"]) == sorted([*MODES, *TUNED_MODES])  # eval.json's keys are sorted
     for name, numbers in data["modes"].items():
         assert set(numbers) == MODE_KEYS
@@ -97,7 +97,7 @@ def test_feedforward_has_no_feedback_and_no_context_a_constant_input(ks_run):
     run = load_run(ks_run)
     imitator = run.imitator
     n, c = run.spec.n_modules, len(run.targets.labels)
-    assert set(TEST_MODES) == {"feedback", "feedforward", "no_context"}
+    assert set(TEST_MODES) == {"feedback", "feedforward", "no_context", "no_context_feedforward"}
     fb = imitator.imitate("feedback").u_fb.copy()
     assert np.abs(fb).sum() > 0
     log = imitator.imitate("feedforward")
@@ -106,6 +106,10 @@ def test_feedforward_has_no_feedback_and_no_context_a_constant_input(ks_run):
     log = imitator.imitate("no_context")
     for i in range(n):
         np.testing.assert_array_equal(log.inputs[3 * i + RP, :, :c], 1.0 / c)
+    both = imitator.imitate("no_context_feedforward")  # neither the label nor the feedback
+    assert not both.u_fb.any()
+    np.testing.assert_array_equal(both.p, log.p)  # the same recognised priors as no_context
+    np.testing.assert_array_equal(both.inputs[RP, :, :c], log.inputs[RP, :, :c])
     log = imitator.imitate("feedback")
     assert log.inputs[RP, :, :c].max() == 1.0 and log.inputs[RP, :, :c].min() == 0.0  # the one-hot context
     with pytest.raises(ValueError, match="unknown mode"):
