@@ -147,7 +147,7 @@ class Evaluation:
                          + ("" if rec.reference_distinct else
                             "  [weak test: in the trained order some movements share a module]"))
         for name, m in (r.modes or {}).items():
-            lines.append(f"  mode {name:<20} tracking {m.tracking_mae_deg:6.2f} deg (max {m.tracking_max_deg:6.2f}); "
+            lines.append(f"  mode {name:<22} tracking {m.tracking_mae_deg:6.2f} deg (max {m.tracking_max_deg:6.2f}); "
                          f"feedback share {m.feedback_share:.3f}; NMI {_number(m.nmi_winner_context)}; "
                          f"boundary F1 {_number(m.boundary_f1)}; transitions {m.transitions}"
                          + ("" if m.feedback_gain is None else f"; K {m.feedback_gain:g} 1/s"))
