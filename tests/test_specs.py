@@ -230,6 +230,12 @@ def test_unknown_set_names_the_closest_spec_and_what_it_lacks():
     assert "no shipped angle spec fits these markers; closest: plugin-gait (lacks RWRA, LWRA, LASI)" in msg
 
 
+def test_two_subjects_ingested_whole_are_told_to_keep_one():
+    names = _markers(_motion(3), _plugin_gait_places()).names
+    with pytest.raises(InputError, match=r"belong to 2 subjects \(Ann, Bob\).*--subject NAME"):
+        find_spec([f"{who}:{n}" for who in ("Bob", "Ann") for n in names], "x.c3d")
+
+
 @pytest.mark.parametrize("text,problem", [
     ('[aliases]\nRSHX = ["A"]\n', "aliases.RSHX: 'RSHX' is not a marker of this spec"),
     ('[aliases]\nR_SHOULDER = ["L_ELBOW"]\n', "alias 'L_ELBOW' is itself a marker of this spec"),

@@ -581,7 +581,8 @@ def find_spec(marker_names, recording: str | Path | None = None) -> Path:
     ------
     InputError
         No shipped spec fits: the closest one (the smallest share of its markers missing)
-        and the markers it lacks.
+        and the markers it lacks; for the labels of several subjects (``Name:label``), that
+        one subject should be kept (``dance ingest --subject``).
     """
     names = list(marker_names)
     fits: list[tuple[int, int, str, Path]] = []
@@ -596,6 +597,13 @@ def find_spec(marker_names, recording: str | Path | None = None) -> Path:
         closest = rank if closest is None or rank[:3] < closest[:3] else closest
     if fits:
         return min(fits)[3]
+    subjects = sorted({n.split(":", 1)[0] for n in names if ":" in n})
+    if len(subjects) > 1:  # a multi-subject file ingested whole: every label carries its subject's prefix
+        raise InputError(
+            recording,
+            f"these markers belong to {len(subjects)} subjects ({_short_list(subjects, 8)}), each label with its "
+            "subject's prefix, so no angle spec fits; ingest the file again with --subject NAME to keep one",
+        )
     lacks = f"; closest: {closest[2]} (lacks {_short_list(closest[3], 8)})" if closest else ""
     raise InputError(
         recording,
