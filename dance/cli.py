@@ -221,8 +221,10 @@ def train(experiment: str | None, epochs: int | None, seed: int | None, out: Pat
           sets: tuple[str, ...], detail_every: int | None, no_rrd: bool, spawn: bool, connect: str | None) -> None:
     """Learn to imitate with multiple paired inverse/forward models.
 
-    EXPERIMENT is a shipped experiment (ks, cheerleader, ymca, and the exact 2006
-    settings ks-thesis, cheerleader-thesis, ymca-thesis) or a CONFIG.toml. The robot
+    EXPERIMENT is a shipped experiment (ks, cheerleader, ymca; ks-unequal; the full-body
+    tennis-serve from a real capture; the exact 2006 settings ks-thesis,
+    cheerleader-thesis, ymca-thesis) or a CONFIG.toml (your capture: copy an experiment
+    and point [targets] path at your angles CSV, or --set targets.path=FILE). The robot
     imitates the target sequence epoch after epoch, learning online; a progress bar shows
     the tracking error. Writes RUN_DIR/config.toml, checkpoint.npz, metrics.csv,
     epochs/*.parquet, recording.rrd (open with `dance view RUN_DIR`) and summary.json.

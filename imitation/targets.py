@@ -217,7 +217,8 @@ def read_angles_csv(path: str | Path, joints: Sequence[str]) -> Targets:
     context = table["context"].astype(str).str.strip()
     keep = (context != "").to_numpy()
     if not keep.any():
-        raise InputError(path, "no row has a context (a movement label); nothing to imitate")
+        raise InputError(path, "no row has a context (a movement label); nothing to imitate — label the movements with "
+                         "`dance angles NAME --segments FILE.csv` (start s, end s, name) or events in the capture")
     angles = table.loc[keep, list(joints)].to_numpy(dtype=np.float64)
     rows = np.flatnonzero(keep)
     bad = ~np.isfinite(angles)
