@@ -81,6 +81,7 @@ def main() -> None:
       dance train EXPERIMENT      learn to imitate with multiple paired models -> runs/
       dance analyze RUN_DIR       the thesis' figures and the hypotheses as numbers
       dance run RUN_DIR           action generation (learning off), optionally reordered
+      dance recognize RUN_DIR     which movement the architecture sees, with no label given
       dance video RUN_DIR         demonstrator and imitator side by side as MP4
       dance compare EXPERIMENT    variants x seeds, with a report
       dance sweep EXPERIMENT      a grid of settings x seeds on Ray, with a report
