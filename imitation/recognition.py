@@ -55,12 +55,12 @@ causal and needs no scale.
 
 Why the switching follows the motion, α_t = α |Δ_t|² / (|Δ_t|² + (c_m · median_{s ≤ t} |Δ_s|)²)
 (c_m = ``motion_scale``): a demonstrator changes movement by moving. Where it holds a posture
-or slows into one, every module's models predict a near-standstill, and the one that learnt
-the most rest predicts it best — the tennis serve's long preparation module took the slow
-tail of every follow-through, a K's module the other K's return to rest, YMCA's modules
-flickered in the letters' holds. The gate lets the module in charge keep such steps while a
-movement's start, which moves, switches as before. Its scale is the running median of the
-motion, so it is causal and needs no unit.
+or slows into one, every module's models predict a near-standstill and their errors differ by
+little or by what each predicts of rest (YMCA's and the cheerleader's modules flickered in
+holds). The gate lets the module in charge keep such steps while a movement's start, which
+moves, switches as before. It cannot mend a wrong module that won while the demonstrator still
+moved (the tennis serve's follow-through, taken by the long preparation's module from its second
+step). Its scale is the running median of the motion, so it is causal and needs no unit.
 
 The direction's form and the defaults of α, κ, c and c_m were chosen by the mean of NMI and
 boundary F1 over the shipped runs of Ks, the cheerleader and YMCA, trained and reordered
@@ -307,11 +307,9 @@ def switching_probabilities(motion: np.ndarray, switch_prob: float, motion_scale
     """α_t = α |Δ_t|² / (|Δ_t|² + (c_m · median_{s ≤ t} |Δ_s|)²) per step (module docstring).
 
     Why: another module may take over as the demonstrator moves; where it holds a
-    posture or slows into one, the modules' errors differ by what each predicts of
-    a standstill, and the module that learnt the most rest wins the end of every
-    movement (the tennis serve's follow-through, a K's return to rest). The gate keeps
-    the module in charge there. The scale is the running median of the motion, so it is
-    causal and needs no unit.
+    posture or slows into one, the modules' errors differ by what each predicts of a
+    standstill, not by the movement, and the gate keeps the module in charge there. The
+    scale is the running median of the motion, so it is causal and needs no unit.
 
     Parameters
     ----------
