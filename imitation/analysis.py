@@ -886,6 +886,9 @@ def modes_table(summary: Summary | None, evaluation: EvalReport | None = None) -
                      "0.000", "", "", ""])
         rows.append(["no_context", _MODE_MEANINGS["no_context"], "", "", "", "", _num(summary.nmi_no_context),
                      _num(summary.boundary_f1_no_context), ""])
+        if summary.tracking_no_context_feedforward_deg is not None:
+            rows.append(["no_context_feedforward", _MODE_MEANINGS["no_context_feedforward"], "",
+                         f"{summary.tracking_no_context_feedforward_deg:.2f}", "", "0.000", "", "", ""])
         if summary.nmi_posture_baseline is not None:
             rows.append(["posture_baseline", _MODE_MEANINGS["posture_baseline"], "", "", "", "",
                          _num(summary.nmi_posture_baseline), _num(summary.boundary_f1_posture_baseline), ""])

@@ -79,6 +79,7 @@ METRICS: tuple[tuple[str, str], ...] = (
     ("tracking_mae_deg", "tracking error, last epoch, feedback on (°)"),
     ("tracking_feedforward_deg", "tracking error, learning off, feedback off (K = 0) (°)"),
     ("tracking_shuffled_feedforward_deg", "tracking error, movements reordered, feedback off (K = 0) (°)"),
+    ("tracking_no_context_feedforward_deg", "tracking error, neither the label nor the feedback (recognised priors, K = 0) (°)"),
     ("forgetting_feedforward_deg", "sequential curriculum: forgetting, feedback off (°)"),
     ("feedback_share", "feedback share Σ|u_fb| / Σ|u|, learning off"),
     ("tracking_feedback_tuned_deg", "tracking error, learning off, feedback on with the best K of the grid (°)"),

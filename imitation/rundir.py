@@ -164,6 +164,9 @@ class Summary(EpochHypotheses):
     #: the tracking with K = 0 on the movements in another order (seed 0 of
     #: ``curriculum.movement_order``, as `dance run`'s shuffled_feedforward mode); None for one movement
     tracking_shuffled_feedforward_deg: float | None = None
+    #: the tracking with neither the label nor the feedback (`dance run`'s no_context_feedforward
+    #: mode: the recognised priors, K = 0), the imitator's own skill; None in an older summary.json
+    tracking_no_context_feedforward_deg: float | None = None
     #: the sequential curriculum (curriculum.json): the mean over the movements learnt before
     #: the last of (tracking error at the end − right after the movement was learnt), each
     #: movement alone, learning off, in the feedback / feedforward test mode; None for the

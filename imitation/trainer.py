@@ -754,7 +754,7 @@ def summarise(run: Run, timing: Timing) -> Summary:
     owned = run.imitator.ownership
     tolerance = run.config.hypotheses.boundary_tolerance
     modes = {mode: epoch_mode_numbers(run.imitator.imitate(mode), run.targets, tolerance)
-             for mode in ("feedback", "feedforward", "no_context")}  # learning off: the weights stay
+             for mode in ("feedback", "feedforward", "no_context", "no_context_feedforward")}  # learning off
     posture = nearest_posture_movements(run.imitator.robot.scale, run.targets, run.targets, DEFAULT_SETTINGS.switch_prob)
     segments = len(movement_segments(run.targets.context))
     reordered = reorder_targets(run.targets, movement_order(segments, 0)) if segments > 1 else None
@@ -795,6 +795,7 @@ def summarise(run: Run, timing: Timing) -> Summary:
         nmi_posture_baseline=nmi(posture, run.targets.context),
         boundary_f1_posture_baseline=boundary_f1(posture, run.targets.context, tolerance),
         tracking_shuffled_feedforward_deg=None if shuffled_ff is None else shuffled_ff["tracking_mae_deg"],
+        tracking_no_context_feedforward_deg=modes["no_context_feedforward"]["tracking_mae_deg"],
         forgetting_feedback_deg=forgetting.get("feedback"),
         forgetting_feedforward_deg=forgetting.get("feedforward"),
         tracking_feedback_tuned_deg=tuned["tracking_mae_deg"],

@@ -32,7 +32,8 @@ def ks_run(tmp_path_factory):
 
 def test_summary_and_eval_json_have_the_modes(ks_run):
     summary = json.loads((ks_run / "summary.json").read_text())
-    for key in ("tracking_feedforward_deg", "feedback_share", "nmi_no_context", "boundary_f1_no_context",
+    for key in ("tracking_feedforward_deg", "tracking_no_context_feedforward_deg", "feedback_share", "nmi_no_context",
+                "boundary_f1_no_context",
                 "nmi_posture_baseline", "boundary_f1_posture_baseline"):
         assert summary[key] is not None, key
     # the baseline recognises the Ks targets' two movements by posture, each step without itself
@@ -51,6 +52,7 @@ def test_summary_and_eval_json_have_the_modes(ks_run):
     # the feedback mode is the plain evaluation; the summary's numbers are the same epochs'
     assert modes["feedback"].tracking_mae_deg == pytest.approx(result.report.tracking_mae_deg)
     assert modes["feedforward"].tracking_mae_deg == pytest.approx(summary["tracking_feedforward_deg"])
+    assert modes["no_context_feedforward"].tracking_mae_deg == pytest.approx(summary["tracking_no_context_feedforward_deg"])
     # the inverse models' loop gain per joint, read back; babbled (shipped ks) they close the loop
     gains = RunDir(ks_run).read_evaluation().loop_gain
     assert sorted(gains) == sorted(load_config("ks").robot.active) and all(0.05 < g < 3 for g in gains.values()), gains
@@ -144,7 +146,8 @@ def test_compare_writes_the_baselines(tmp_path):
     baseline = table.set_index("item")
     assert 0 < baseline.loc["feedback-only (K tuned)", "feedback_gain"] <= 50
     assert baseline.loc["P controller (zero lag, ±M)", "tracking_mae_deg"] > 0
-    for column in ("tracking_feedforward_deg", "feedback_share", "nmi_no_context", "boundary_f1_no_context"):
+    for column in ("tracking_feedforward_deg", "tracking_no_context_feedforward_deg", "feedback_share", "nmi_no_context",
+                   "boundary_f1_no_context"):
         assert np.isfinite(baseline.loc["thesis", column])
     report = (out / "report.md").read_text()
     assert "`feedback-only (K tuned)`" in report and "feedback_gain=" in report
