@@ -1350,8 +1350,8 @@ class Imitator:
         np.ndarray
             (T, n) λ_t of the demonstration, from the modules' own inverse and forward models.
         """
-        return filter_responsibilities(*self.demonstration_evidence(targets), settings,
-                                       demonstration_motion(self._demonstration(targets)))
+        demo = self._demonstration(targets)
+        return filter_responsibilities(*self._evidence(demo), settings, demonstration_motion(demo))
 
     def demonstration_evidence(self, targets: Targets | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Every module's forward and inverse errors along the targets (``recognition.module_evidence``).
@@ -1366,7 +1366,10 @@ class Imitator:
         tuple of np.ndarray
             (T, n) e_f and (T, n) e_u; the demonstration is ``targets.initial``, then the targets.
         """
-        demo = self._demonstration(targets)
+        return self._evidence(self._demonstration(targets))
+
+    def _evidence(self, demo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``demonstration_evidence`` of the (T + 1, J) scaled postures ``demo``."""
         memory = (NETWORK_KINDS[FWD] in self.spec.memory, NETWORK_KINDS[INV] in self.spec.memory)
         return module_evidence(self.weights, self._nets, self.spec.output_gain, demo, self._plant.span,
                                self.robot.control_dt, memory, self.spec.inverse_input == "change", self.spec.output_headroom,
