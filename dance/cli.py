@@ -82,6 +82,7 @@ def main() -> None:
       dance analyze RUN_DIR       the thesis' figures and the hypotheses as numbers
       dance run RUN_DIR           action generation (learning off), optionally reordered
       dance recognize RUN_DIR     which movement the architecture sees, with no label given
+      dance compose RUN_DIR       movements superposed, one limb each: one λ per limb vs one for the body
       dance video RUN_DIR         demonstrator and imitator side by side as MP4
       dance compare EXPERIMENT    variants x seeds, with a report
       dance sweep EXPERIMENT      a grid of settings x seeds on Ray, with a report
@@ -276,6 +277,26 @@ def recognize_command(run_dir: Path, target: Path | None, shuffle_seed: int | No
     settings = RecognitionSettings(switch_prob=switch_prob, sharpness=sharpness, error_floor=error_floor,
                                    motion_scale=motion_scale)
     _echo_summary(recognize(run_dir, target, shuffle_seed, out, settings, rrd=not no_rrd).summary_lines())
+
+
+@main.command("compose")
+@click.argument("run_dir", metavar="RUN_DIR", type=click.Path(path_type=Path))
+@click.option("--groups", type=click.Choice(["limbs", "joints"]), default="limbs", show_default=True,
+              help="The joint groups that get their own responsibilities, against one λ for the body.")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None, metavar="DIR",
+              help="Where to write  [default: RUN_DIR]")
+def compose_command(run_dir: Path, groups: str, out: Path | None) -> None:
+    """Composites: the arms perform one trained movement while the legs perform another.
+
+    Every pair of the run's movements (for a robot of arms only: the right arm one, the
+    left arm the other), imitated with learning off and no label — with one λ for the body
+    and with one per joint group, each recognised from its own joints — in the modes
+    no_context and no_context_feedforward, beside the zero-lag P controller and the
+    feedback controller alone with its best K. Writes composites.csv and composites.json.
+    """
+    from imitation.composite import compose
+
+    _echo_summary(compose(run_dir, groups, out).summary_lines())
 
 
 @main.command()

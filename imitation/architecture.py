@@ -177,6 +177,27 @@ learnt, and its error of step t never flows into earlier steps whatever ``bptt_d
 Without memory a predictor cannot count the steps of a constant input, and an inverse
 model cannot learn which movement came before (docs/results.md, "Networks without memory").
 
+Responsibilities per joint group (``joint_groups``; one group, the thesis, by default): the
+thesis' future work — "responsibility signals … governing one specific output motor neuron",
+so that a composite action ("moving your right arm and your left foot, with one module for
+each") can be split between modules. The joints are partitioned into G groups (the config's
+``responsibility_groups``: "limbs" — each arm, each leg — or "joints"), and each group g gets
+its own responsibilities from its own joints' predictions,
+
+    λ_t^{g,i} ∝ p_t^i (n f^i)^(−β) π_t^{g,i} exp(−γ o_c^i) exp(−|x_{g,t} − x̂_{g,t}^i|² / 2σ²),
+
+with the variant's priors as for the body (the temporal prior π^g from the group's own
+λ^g_{t−1}); joint j's command mixes the modules by its group's λ, u_t,j = u_fb,t,j +
+Σ_i λ_t^{g(j),i} u_t,j^i, and each output j of every forward and inverse model learns with
+its group's λ̃^{g(j)} in place of the module's one λ̃^i. Everything that asks for one
+responsibility per module — the predictors' target, the usages, the ownership means, the
+metrics — takes λ_t = Σ_g (J_g / J) λ_t^g, the joints' mean. Without the label the
+priors are recognised per group as well, each from its own joints' errors and motion
+(``Imitator.recognised_group_priors``), and given to the epoch as (T, G, n). The grouping
+does not change the weights, so a run trained with one λ can act with one per group
+(``dance compose``, ``imitation.composite``). With one group the kernel is the one-λ
+epoch, bit for bit.
+
 Test modes (``TEST_MODES``, ``Imitator.imitate``): action generation with learning off,
 as trained (``feedback``), with K = 0 so the command is Σ_i λ_t^i u_t^i alone
 (``feedforward``: what the inverse models have learnt), or without the label
@@ -280,7 +301,8 @@ IP_MEMORY = 12  # ip[IP_MEMORY + kind] = 1 when networks of that kind keep their
 IP_OWNERSHIP = 15  # offset in w of the ownership means F (C × n) and step counts N (C), or −1 (off)
 IP_INV_INPUT = 16
 IP_SKIP = 17
-N_IP = 18
+IP_GROUPS = 18  # G: the joint groups with their own responsibilities (≤ 1: one λ for the body)
+N_IP = 19  # then ip[N_IP + j] = the group of joint j, one entry per joint
 # float parameters of the kernel (fp[...])
 FP_K, FP_M, FP_SIGMA, FP_P, FP_RATE_FWD, FP_RATE_INV, FP_RATE_RP = 0, 1, 2, 3, 4, 5, 6
 FP_BALANCE, FP_USAGE_RATE, FP_SIGMA_START, FP_SIGMA_EPOCHS, FP_SWITCH = 7, 8, 9, 10, 11
@@ -349,6 +371,10 @@ class ArchitectureSpec:
     memory
         The ``NETWORK_KINDS`` that keep their Elman memory; the others are feedforward
         (module docstring, "Memory").
+    joint_groups
+        The group 0 … G − 1 of each joint: each group gets its own responsibilities from
+        its own joints' predictions (module docstring, "Responsibilities per joint group");
+        empty: one λ for every joint (the thesis).
     """
 
     n_modules: int
@@ -390,6 +416,12 @@ class ArchitectureSpec:
     noise_window: int = 0  # the noise acts on the first W steps after every join (0: on every step)
     noise_hold: bool = False  # one draw per join, held for the window (False: white noise)
     memory: tuple[str, ...] = NETWORK_KINDS  # the network kinds with an Elman memory
+    joint_groups: tuple[int, ...] = ()  # the group 0 … G − 1 of each joint, λ per group (empty: one λ)
+
+    @property
+    def n_groups(self) -> int:
+        """G: the joint groups with their own responsibilities (1: the body's one λ)."""
+        return max(self.joint_groups, default=0) + 1
 
     @property
     def scheme(self) -> Scheme:
@@ -499,7 +531,7 @@ class ArchitectureSpec:
         Returns
         -------
         np.ndarray
-            int64 (``N_IP``,), indexed by the ``IP_*`` constants.
+            int64 (``N_IP`` + J,), indexed by the ``IP_*`` constants, then each joint's group.
 
         Raises
         ------
@@ -513,8 +545,14 @@ class ArchitectureSpec:
             raise ValueError(f"unknown inverse input {self.inverse_input!r}; one of {', '.join(INVERSE_INPUTS)}")
         if self.inverse_skip and self.inverse_input != "change":
             raise ValueError("inverse_skip needs the change input")
+        groups = self.joint_groups or (0,) * self.n_joints
+        if len(groups) != self.n_joints or sorted(set(groups)) != list(range(self.n_groups)):
+            raise ValueError(f"joint_groups must give each of the {self.n_joints} joints a group 0 … G − 1, "
+                             f"every group used, got {self.joint_groups}")
         s = self.scheme
-        ip = np.zeros(N_IP, dtype=np.int64)
+        ip = np.zeros(N_IP + self.n_joints, dtype=np.int64)
+        ip[IP_GROUPS] = self.n_groups
+        ip[N_IP:] = groups
         ip[IP_MODULES] = self.n_modules
         ip[IP_JOINTS] = self.n_joints
         ip[IP_DEPTH] = self.bptt_depth
@@ -654,7 +692,10 @@ class EpochLog(NamedTuple):
     lam_learn (T, n) priors, responsibilities λ_t and learning responsibilities λ̃_t;
     xhat (T, n, J) predictions of x_{t+1}; pred_sq (T, n) |x_{t+1} − x̂_{t+1}^i|²;
     hidden (3n, T+1, H) hidden activations per network (hidden[k, 0] = the cleared
-    memory, hidden[k, t+1] = step t); inputs (3n, T, I), outputs (3n, T, O) per network.
+    memory, hidden[k, t+1] = step t); inputs (3n, T, I), outputs (3n, T, O) per network;
+    lam_joint (T, J, n) the responsibilities that mix each joint's command, its group's λ
+    (``joint_groups``; with one group, λ_t for every joint). With several groups λ_t is the
+    joints' mean of their groups' λ.
     """
 
     theta: np.ndarray
@@ -670,6 +711,7 @@ class EpochLog(NamedTuple):
     hidden: np.ndarray
     inputs: np.ndarray
     outputs: np.ndarray
+    lam_joint: np.ndarray
 
     @classmethod
     def empty(cls, spec: ArchitectureSpec, steps: int) -> EpochLog:
@@ -696,7 +738,7 @@ class EpochLog(NamedTuple):
         return cls(
             z((steps + 1, j)), z((steps + 1, j)), z((steps + 1, j)), z((steps, j)), z((steps, n, j)),
             z((steps, n)), z((steps, n)), z((steps, n)), z((steps, n, j)), z((steps, n)),
-            z((nets, steps + 1, h)), z((nets, steps, i)), z((nets, steps, o)),
+            z((nets, steps + 1, h)), z((nets, steps, i)), z((nets, steps, o)), z((steps, j, n)),
         )
 
 
@@ -818,21 +860,27 @@ def _backprop(w, g, nets, k, t, depth, memory, log, err, scale, d_h, d_prev, pai
 
 
 @numba.njit(cache=True)
-def _learn(w, g, nets, ip, fp, t, targets_rad, log, err, d_h, d_prev, lik, pair):
+def _learn(w, g, nets, ip, fp, t, targets_rad, log, err, d_h, d_prev, lik, pair, learn_joint):
     """(5.6) learning of every network from step t's errors (x_{t+1} is known).
 
     Online (the thesis) applies the change after the step; ``batch`` only sums it in ``g``
     (``run_epoch`` applies the sum after the epoch). ``lik`` = l_t / Σ l_t (``likelihood``).
+    With several joint groups each output j's error is gated by its group's λ̃ (``learn_joint``
+    (J, n)) instead of the network's by λ̃^i.
     """
     n, nj, depth = ip[IP_MODULES], ip[IP_JOINTS], ip[IP_DEPTH]
     M = fp[FP_M]
     lam_l = log.lam_learn[t]
     rp_target = ip[IP_RP_TARGET]
+    grouped = ip[IP_GROUPS] > 1
     for i in range(n):
+        gate = 1.0 if grouped else lam_l[i]  # grouped: per output, in err
         # forward model: error x_{t+1} − x̂_{t+1}^i, gated by λ̃^i
         for j in range(nj):
             err[j] = log.x[t + 1, j] - log.xhat[t, i, j]
-        _backprop(w, g, nets, 3 * i + FWD, t, depth, ip[IP_MEMORY + FWD], log, err, fp[FP_RATE_FWD] * lam_l[i],
+            if grouped:
+                err[j] *= learn_joint[j, i]
+        _backprop(w, g, nets, 3 * i + FWD, t, depth, ip[IP_MEMORY + FWD], log, err, fp[FP_RATE_FWD] * gate,
                   d_h, d_prev, pair)
         # inverse model: error u_fb,t+1 in sigmoid-output units (u = M(2y − 1) ⇒ Δy = Δu/2M);
         # under the feedback fade the error keeps the full K: K(θ'_t − θ_{t+1})/2M
@@ -841,11 +889,13 @@ def _learn(w, g, nets, ip, fp, t, targets_rad, log, err, d_h, d_prev, lik, pair)
                 err[j] = fp[FP_K] * (targets_rad[t, j] - log.theta[t + 1, j]) / (2.0 * M * fp[FP_HEADROOM])
             else:
                 err[j] = log.u_fb[t + 1, j] / (2.0 * M * fp[FP_HEADROOM])
-        _backprop(w, g, nets, 3 * i + INV, t, depth, ip[IP_MEMORY + INV], log, err, fp[FP_RATE_INV] * lam_l[i],
+            if grouped:
+                err[j] *= learn_joint[j, i]
+        _backprop(w, g, nets, 3 * i + INV, t, depth, ip[IP_MEMORY + INV], log, err, fp[FP_RATE_INV] * gate,
                   d_h, d_prev, pair)
         if ip[IP_SKIP] >= 0:
             direct_backward(g, ip[IP_SKIP] + i * nj, log.inputs[3 * i + INV, t], nj, log.outputs[3 * i + INV, t], err,
-                            fp[FP_RATE_INV] * lam_l[i], nj)
+                            fp[FP_RATE_INV] * gate, nj)
         # responsibility predictor, not multiplied by λ again: thesis λ̃^i − p^i;
         # posterior λ^i − p^i; likelihood l^i/Σl − p^i
         if rp_target == RPT_POSTERIOR:
@@ -887,12 +937,13 @@ def _owned(w, own, n, nc, c, i):
 
 
 @numba.njit(cache=True)
-def _priors(ip, fp, w, t, c, nc, gamma, log, a):
+def _priors(ip, fp, w, t, c, nc, gamma, log, a, temporal):
     """log of the priors of (5.3) for a variant: log p_t^i − β log(n f^i) + log π_t^i − γ o_c^i.
 
     The conscience term (usages f^i in ``w`` at ``ip[IP_STATE] + 1``) when on; the
-    temporal prior π_t^i = (1 − α) λ_{t−1}^i + α/n from t = 1 when on; the ownership
-    term (γ_e = ``gamma``) when on and y_t is one-hot (c its context of nc, else −1).
+    temporal prior π_t^i = (1 − α) λ_{t−1}^i + α/n from t = 1 when on and ``temporal``
+    (the joint groups add their own); the ownership term (γ_e = ``gamma``) when on and
+    y_t is one-hot (c its context of nc, else −1).
     """
     n = ip[IP_MODULES]
     beta, alpha = fp[FP_BALANCE], fp[FP_SWITCH]
@@ -902,7 +953,7 @@ def _priors(ip, fp, w, t, c, nc, gamma, log, a):
         v = math.log(max(log.p[t, i], _TINY))
         if ip[IP_CONSCIENCE]:
             v -= beta * math.log(max(n * w[usage + i], _TINY))
-        if ip[IP_TEMPORAL] and t > 0:
+        if temporal and ip[IP_TEMPORAL] and t > 0:
             v += math.log(max((1.0 - alpha) * log.lam[t - 1, i] + alpha / n, _TINY))
         if c >= 0:
             v -= gamma * _owned(w, own, n, nc, c, i)
@@ -969,7 +1020,7 @@ def join_window(context: np.ndarray, window: int) -> np.ndarray:
 
 @numba.njit(cache=True, inline="always")  # inlined: as fast as one long body
 def _predict(w, nets, ip, fp, t, targets, targets_rad, context, prior, log, h_tmp, y_tmp):
-    """The priors p_t^i = RP_i(y_t) (or RP_i([y_t, x_t]), or ``prior[t]`` where given) and
+    """The priors p_t^i = RP_i(y_t) (or RP_i([y_t, x_t]), or ``prior[t, 0]`` where given) and
     commands u_t^i = M(2·INV_i([x_t, x'_t]) − 1) (or [x_t, v'_t], ``inverse_input = "change"``)."""
     n, nj, nc = ip[IP_MODULES], ip[IP_JOINTS], context.shape[1]
     M = fp[FP_M]
@@ -980,7 +1031,7 @@ def _predict(w, nets, ip, fp, t, targets, targets_rad, context, prior, log, h_tm
         if ip[IP_RP_STATE]:
             log.inputs[k, t, nc : nc + nj] = x_t
         _activate(w, nets, k, t, ip[IP_MEMORY + RP], log, h_tmp, y_tmp)
-        log.p[t, i] = prior[t, i] if prior.shape[0] > 0 else y_tmp[0]
+        log.p[t, i] = prior[t, 0, i] if prior.shape[0] > 0 else y_tmp[0]
     for i in range(n):
         k = 3 * i + INV
         log.inputs[k, t, :nj] = x_t
@@ -998,26 +1049,78 @@ def _predict(w, nets, ip, fp, t, targets, targets_rad, context, prior, log, h_tm
             log.u_mod[t, i, j] = min(max(M * fp[FP_HEADROOM] * (2.0 * y_tmp[j] - 1.0), -M), M)
 
 
+@numba.njit(cache=True)
+def _group_responsibilities(w, ip, fp, t, sigma, gamma, c, nc, log, log_prior, scratch, prior):
+    """λ_t^{g,i} of every joint group g (module docstring, "Responsibilities per joint group").
+
+    (5.2)+(5.3) with the variant's priors, each group's likelihood from its own joints'
+    prediction errors and, with the temporal prior, its own λ_{t−1}; every joint of g gets
+    λ^g (``log.lam_joint``), and λ_t is the joints' mean, Σ_g (J_g / J) λ^g. Given priors of
+    every group (``prior`` (T, G, n)), group g's replace p_t. ``scratch``: (2, n).
+    """
+    n, nj, ng = ip[IP_MODULES], ip[IP_JOINTS], ip[IP_GROUPS]
+    lam_g, sq = scratch[0], scratch[1]
+    alpha = fp[FP_SWITCH]
+    _priors(ip, fp, w, t, c, nc, gamma, log, log_prior, False)
+    for i in range(n):
+        log.lam[t, i] = 0.0
+    for grp in range(ng):
+        first, count = -1, 0
+        for i in range(n):
+            sq[i] = 0.0  # the group's |x_t − x̂_t^i|², from the predictions made at t − 1
+        for j in range(nj):
+            if ip[N_IP + j] != grp:
+                continue
+            if first < 0:
+                first = j
+            count += 1
+            if t > 0:
+                for i in range(n):
+                    e = log.x[t, j] - log.xhat[t - 1, i, j]
+                    sq[i] += e * e
+        for i in range(n):
+            a = log_prior[i]
+            if prior.shape[0] > 0 and prior.shape[1] == ng and grp > 0:  # the group's own given prior
+                a += math.log(max(prior[t, grp, i], _TINY)) - math.log(max(prior[t, 0, i], _TINY))
+            if ip[IP_TEMPORAL] and t > 0:
+                a += math.log(max((1.0 - alpha) * log.lam_joint[t - 1, first, i] + alpha / n, _TINY))
+            lam_g[i] = a
+        posterior(lam_g, sq, t > 0, sigma, lam_g)
+        for j in range(nj):
+            if ip[N_IP + j] == grp:
+                for i in range(n):
+                    log.lam_joint[t, j, i] = lam_g[i]
+        for i in range(n):
+            log.lam[t, i] += lam_g[i] * count / nj
+
+
 @numba.njit(cache=True, inline="always")  # inlined: as fast as one long body
-def _command(w, ip, fp, t, sigma, gamma, feedforward, c, nc, log, log_prior, ones, lik):
+def _command(w, ip, fp, t, sigma, gamma, feedforward, c, nc, log, log_prior, ones, lik, scratch, prior):
     """(5.2) likelihoods of the predictions made at t − 1, (5.3) λ_t, (5.5) u_t = u_fb,t + Σ_i λ_t^i u_t^i.
 
-    λ_t with the variant's priors; ``lik`` = l_t / Σ l_t for the ``likelihood`` target.
+    λ_t with the variant's priors (per joint group when there are several); ``lik`` = l_t / Σ l_t
+    for the ``likelihood`` target; ``scratch`` (2, n) for the groups.
     """
     n, nj = ip[IP_MODULES], ip[IP_JOINTS]
     pred_prev = log.pred_sq[max(t - 1, 0)]
-    if ip[IP_CONSCIENCE] == 0 and ip[IP_TEMPORAL] == 0 and ip[IP_OWNERSHIP] < 0:
+    if ip[IP_GROUPS] > 1:
+        _group_responsibilities(w, ip, fp, t, sigma, gamma, c, nc, log, log_prior, scratch, prior)
+    elif ip[IP_CONSCIENCE] == 0 and ip[IP_TEMPORAL] == 0 and ip[IP_OWNERSHIP] < 0:
         responsibilities(log.p[t], pred_prev, t > 0, sigma, log.lam[t])
     else:
-        _priors(ip, fp, w, t, c, nc, gamma, log, log_prior)
+        _priors(ip, fp, w, t, c, nc, gamma, log, log_prior, True)
         posterior(log_prior, pred_prev, t > 0, sigma, log.lam[t])
+    if ip[IP_GROUPS] <= 1:
+        for j in range(nj):
+            for i in range(n):
+                log.lam_joint[t, j, i] = log.lam[t, i]
     if ip[IP_RP_TARGET] == RPT_LIKELIHOOD:
         responsibilities(ones, pred_prev, t > 0, sigma, lik)
     for j in range(nj):
         u = log.u_fb[t, j]
         if feedforward:
             for i in range(n):
-                u += log.lam[t, i] * log.u_mod[t, i, j]
+                u += log.lam_joint[t, j, i] * log.u_mod[t, i, j]
         log.u[t, j] = u
 
 
@@ -1072,8 +1175,9 @@ def run_epoch(w, g, nets, ip, fp, targets, targets_rad, context, prior, noise, p
     context
         (T, C) the predictors' input y_t.
     prior
-        (T, n) priors p_t in place of the predictors' outputs (recognition without the
-        label, ``imitate("no_context")``), or (0, n): the predictors' own.
+        (T, 1, n) priors p_t in place of the predictors' outputs (recognition without the
+        label, ``imitate("no_context")``), (T, G, n) one per joint group, or (0, 1, n): the
+        predictors' own.
     noise
         (T, J) motor noise (rad/s) added to the command the robot receives at each step
         (``command_noise``; the logged u_t stays the command the architecture formed), or
@@ -1107,6 +1211,8 @@ def run_epoch(w, g, nets, ip, fp, targets, targets_rad, context, prior, noise, p
     d_prev = np.empty(size)
     pair = np.empty((2, size))
     log_prior = np.empty(n)
+    scratch = np.empty((2, n))
+    learn_joint = np.empty((nj, n))  # λ̃ of each joint's group (several groups)
     lik = np.zeros(n)
     ones = np.ones(n)
     sent = np.empty(nj)
@@ -1120,7 +1226,8 @@ def run_epoch(w, g, nets, ip, fp, targets, targets_rad, context, prior, noise, p
     for t in range(targets.shape[0]):
         _predict(w, nets, ip, fp, t, targets, targets_rad, context, prior, log, h_tmp, y_tmp)
         c = _context_of(context[t]) if ip[IP_OWNERSHIP] >= 0 else -1  # y_t's context, for the ownership prior
-        _command(w, ip, fp, t, sigma, gamma, feedforward, c, context.shape[1], log, log_prior, ones, lik)
+        _command(w, ip, fp, t, sigma, gamma, feedforward, c, context.shape[1], log, log_prior, ones, lik, scratch,
+                 prior)
         _forward_models(w, nets, ip, fp, t, log, h_tmp, y_tmp)
         # the plant: one control step (0.05 s, 13 substeps) with u_t; measure θ_{t+1}, x_{t+1}
         if noise.shape[0] > 0:  # motor noise: the robot receives u_t + ε_t
@@ -1132,13 +1239,16 @@ def run_epoch(w, g, nets, ip, fp, targets, targets_rad, context, prior, noise, p
         _outcome(ip, gain, t, targets_rad, log)
         # (5.6) learning, gated by λ̃_t = the error proportion of thesis §6.4.4 (learning only)
         learning_responsibilities(log.lam[t], fp[FP_P], log.lam_learn[t])
+        if ip[IP_GROUPS] > 1:
+            for j in range(nj):
+                learning_responsibilities(log.lam_joint[t, j], fp[FP_P], learn_joint[j])
         if learn:
             if ip[IP_CONSCIENCE]:  # usage f^i ← f^i + η(λ_t^i − f^i)
                 for i in range(n):
                     w[state + 1 + i] += eta * (log.lam[t, i] - w[state + 1 + i])
             if c >= 0:
                 _update_ownership(w, ip[IP_OWNERSHIP], n, context.shape[1], c, log.lam[t])
-            _learn(w, g, nets, ip, fp, t, targets_rad, log, err, d_h, d_prev, lik, pair)
+            _learn(w, g, nets, ip, fp, t, targets_rad, log, err, d_h, d_prev, lik, pair, learn_joint)
     if learn:
         if ip[IP_BATCH]:  # batch: the summed changes of the epoch, applied once
             _apply(w, g)
@@ -1275,7 +1385,8 @@ class Imitator:
             e.g. ``constant_context()``.
         prior
             (T, n) priors p_t in place of the predictors' outputs, e.g. the recognised
-            responsibilities of ``recognised_priors()``.
+            responsibilities of ``recognised_priors()``, or (T, G, n) one per joint group
+            (``recognised_group_priors()``).
         targets
             The sequence to imitate in place of ``self.targets`` (same joints and
             contexts, any T), the robot starting at its ``initial``.
@@ -1299,9 +1410,14 @@ class Imitator:
         signal = own_context if context is None else np.ascontiguousarray(context, dtype=np.float64)
         if signal.shape != own_context.shape:
             raise ValueError(f"expected a context of shape {own_context.shape}, got {signal.shape}")
-        given = np.zeros((0, self.spec.n_modules)) if prior is None else np.ascontiguousarray(prior, dtype=np.float64)
-        if prior is not None and given.shape != (targets.steps, self.spec.n_modules):
-            raise ValueError(f"expected priors of shape {(targets.steps, self.spec.n_modules)}, got {given.shape}")
+        n, steps = self.spec.n_modules, targets.steps
+        given = np.zeros((0, 1, n)) if prior is None else np.asarray(prior, dtype=np.float64)
+        if given.ndim == 2:
+            given = given[:, None, :]
+        if prior is not None and given.shape not in ((steps, 1, n), (steps, self.spec.n_groups, n)):
+            raise ValueError(f"expected priors of shape {(steps, n)} or {(steps, self.spec.n_groups, n)} "
+                             f"(one per joint group), got {np.shape(prior)}")
+        given = np.ascontiguousarray(given)
         self.robot.reset(targets.initial)
         run_epoch(self.weights, self._grad, self._nets, self._ip, fp, scaled, rad, signal, given,
                   self._motor_noise(targets) if learn else self._no_noise, self._plant, log,
@@ -1353,6 +1469,32 @@ class Imitator:
         demo = self._demonstration(targets)
         return filter_responsibilities(*self._evidence(demo), settings, demonstration_motion(demo))
 
+    def recognised_group_priors(self, settings: RecognitionSettings = DEFAULT_SETTINGS,
+                                targets: Targets | None = None) -> np.ndarray:
+        """The responsibilities recognised per joint group, each from its own joints' errors and motion.
+
+        Why: a demonstration that moves one limb as one movement and another as another (a
+        composite the modules never saw whole) has no single module; recognised per group,
+        each group gets its own (module docstring, "Responsibilities per joint group").
+
+        Parameters
+        ----------
+        settings
+            The recognition filter's numbers.
+        targets
+            Another demonstration (``epoch``); None: this imitator's targets.
+
+        Returns
+        -------
+        np.ndarray
+            (T, G, n) λ_t of every group (G = 1: ``recognised_priors()``'s).
+        """
+        demo = self._demonstration(targets)
+        groups = np.asarray(self.spec.joint_groups or (0,) * self.spec.n_joints)
+        return np.stack([filter_responsibilities(*self._evidence(demo, groups == g), settings,
+                                                 demonstration_motion(demo[:, groups == g]))
+                         for g in range(self.spec.n_groups)], axis=1)
+
     def demonstration_evidence(self, targets: Targets | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Every module's forward and inverse errors along the targets (``recognition.module_evidence``).
 
@@ -1368,12 +1510,12 @@ class Imitator:
         """
         return self._evidence(self._demonstration(targets))
 
-    def _evidence(self, demo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``demonstration_evidence`` of the (T + 1, J) scaled postures ``demo``."""
+    def _evidence(self, demo: np.ndarray, joints: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``demonstration_evidence`` of the (T + 1, J) scaled postures ``demo`` (over the ``joints`` mask)."""
         memory = (NETWORK_KINDS[FWD] in self.spec.memory, NETWORK_KINDS[INV] in self.spec.memory)
         return module_evidence(self.weights, self._nets, self.spec.output_gain, demo, self._plant.span,
                                self.robot.control_dt, memory, self.spec.inverse_input == "change", self.spec.output_headroom,
-                               self.spec.skip_offset)
+                               self.spec.skip_offset, joints)
 
     def demonstration_motion(self, targets: Targets | None = None) -> np.ndarray:
         """(T,) the demonstrator's motion |d_t+1 − d_t| in the scaled postures (``recognition.demonstration_motion``)."""
@@ -1392,7 +1534,8 @@ class Imitator:
         mode
             ``feedback`` (as trained), ``feedforward`` (K = 0: the inverse models alone) or
             ``no_context`` (no label: the priors recognised from the targets,
-            ``recognised_priors()``).
+            ``recognised_group_priors()``, per joint group; with one group
+            ``recognised_priors()``), ``no_context_feedforward`` (neither).
         targets
             Another sequence to imitate (``epoch``); None: this imitator's.
 
@@ -1411,4 +1554,4 @@ class Imitator:
         feedback, given_context = TEST_MODES[mode]
         return self.epoch(learn=False, feedback_gain=None if feedback else 0.0,
                           context=None if given_context else self.constant_context(targets),
-                          prior=None if given_context else self.recognised_priors(targets=targets), targets=targets)
+                          prior=None if given_context else self.recognised_group_priors(targets=targets), targets=targets)

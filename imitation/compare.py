@@ -48,13 +48,12 @@ import numpy as np
 
 from dance.core.errors import InputError
 from dance.core.files import atomic_write_text, safe_name
-from sim.robot import Robot
 
 from .analysis import analyze, overview_figures
 from .architecture import VARIANT_SCHEMES, VARIANTS
 from .config import _SECTIONS, ExperimentConfig, load_config, resolve
 from .engine import RaySession, check_same_settings, make_task, run_state, run_tasks
-from .metrics import FEEDBACK_GAINS, tuned_feedback
+from .metrics import FEEDBACK_GAINS, p_controller_angles, tuned_feedback
 from .networks import parse_shape
 from .rundir import RunDir, flatten_summary
 from .targets import Targets, load_targets
@@ -260,16 +259,6 @@ def one_module_item(experiment: str, sets: Sequence[str] = ()) -> str:
     return "+".join([a.variant, "modules=1", *nets])
 
 
-def _p_controller(targets: Targets, robot: Robot, limit: float) -> np.ndarray:
-    """The zero-lag P controller's epoch, u_t = clip((θ'_t − θ_t)/Δt, ±limit): the angles θ_{t+1}."""
-    theta = robot.reset(targets.initial)
-    reached = np.zeros_like(targets.angles)
-    for t, target in enumerate(targets.angles):
-        theta = robot.step(np.clip((target - theta) / robot.control_dt, -limit, limit))
-        reached[t] = theta
-    return reached
-
-
 def _tracking(targets: Targets, reached: np.ndarray) -> tuple[float, float]:
     """Mean and largest |θ'_t − θ_{t+1}| over steps and joints (°)."""
     error = np.degrees(np.abs(targets.angles - reached))
@@ -297,7 +286,7 @@ def controller_baselines(experiment: str, sets: Sequence[str] = ()) -> list[dict
     imitator = new_imitator(load_config(experiment, sets))  # the modules stay off: the weights do not matter
     targets, spec = imitator.targets, imitator.spec
     best, alone = tuned_feedback(imitator, targets, feedforward=False)
-    clipped = _tracking(targets, _p_controller(targets, imitator.robot, spec.output_gain))
+    clipped = _tracking(targets, p_controller_angles(targets, imitator.robot, spec.output_gain))
     rows = []
     for item, settings, (mean, largest), gain in (
         ("feedback-only (K tuned)", f"feedback_gain={best:g} (best of {len(FEEDBACK_GAINS)} from "

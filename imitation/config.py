@@ -55,6 +55,7 @@ __all__ = [
     "CURRICULA",
     "LEARNING_MODES",
     "NOISE_SCALES",
+    "RESPONSIBILITY_GROUPS",
     "TARGET_SOURCES",
     "ArchitectureSection",
     "ExperimentConfig",
@@ -65,6 +66,7 @@ __all__ = [
     "architecture_spec",
     "derived_noise_sigma",
     "experiment_names",
+    "joint_groups",
     "load_config",
     "resolve",
     "resolve_curriculum",
@@ -73,6 +75,9 @@ __all__ = [
 
 TARGET_SOURCES = ("ks", "cheerleader", "angles")
 CONTEXT_SIGNALS = ("movements", "constant")
+#: how the joints are grouped for their responsibilities (imitation/architecture.py, "Responsibilities
+#: per joint group"): one λ for the body (the thesis), one per limb, one per joint
+RESPONSIBILITY_GROUPS = ("body", "limbs", "joints")
 #: What ``command_noise`` is (``derived_noise_sigma``).
 NOISE_SCALES = ("rad/s", "speed", "joins")
 #: What each training epoch imitates (``imitation.curriculum``).
@@ -371,6 +376,10 @@ class ArchitectureSection:
     # the network kinds that keep their Elman memory; the others are feedforward (imitation/architecture.py, "Memory")
     memory: tuple[str, ...] = field(default=NETWORK_KINDS,
                                     metadata=meta(expected="a list of network kinds", check=_network_kinds))
+    # the joints that share one responsibility λ (imitation/architecture.py, "Responsibilities per joint
+    # group"): "body" (one λ, the thesis), "limbs" (each arm and each leg its own, so one module can drive
+    # an arm while another drives a leg), "joints" (each joint its own; the thesis' future work)
+    responsibility_groups: str = field(default="body", metadata=meta(choices=RESPONSIBILITY_GROUPS))
 
 
 @dataclass(frozen=True)
@@ -786,7 +795,40 @@ def architecture_spec(config: ExperimentConfig, targets: Targets) -> Architectur
         noise_window=a.noise_window,
         noise_hold=a.noise_hold,
         memory=a.memory,
+        joint_groups=joint_groups(config.robot.active, a.responsibility_groups),
     )
+
+
+def joint_groups(joints: Sequence[str], how: str) -> tuple[int, ...]:
+    """The group 0 … G − 1 of each joint for its responsibilities (``responsibility_groups``).
+
+    Parameters
+    ----------
+    joints
+        The robot's controlled joints, in order.
+    how
+        One of ``RESPONSIBILITY_GROUPS``: ``body`` (one group: the empty tuple), ``limbs``
+        (right arm, left arm, right leg, left leg: shoulder and elbow joints are the arm's,
+        hip, knee and ankle the leg's, numbered in the order they first appear), ``joints``.
+
+    Returns
+    -------
+    tuple of int
+        One group per joint; empty for one group.
+
+    Examples
+    --------
+    >>> joint_groups(["r_shoulder_x", "l_shoulder_x", "r_hip_y", "l_hip_y", "r_elbow_x"], "limbs")
+    (0, 1, 2, 3, 0)
+    """
+    if how == "body" or len(joints) <= 1:
+        return ()
+    if how == "joints":
+        return tuple(range(len(joints)))
+    limbs = [name[:2] + ("arm" if name[2:].startswith(("shoulder", "elbow")) else "leg") for name in joints]
+    first = list(dict.fromkeys(limbs))
+    groups = tuple(first.index(limb) for limb in limbs)
+    return groups if len(first) > 1 else ()
 
 
 # --------------------------------------------------------------------------- writing

@@ -29,6 +29,7 @@ bit: the sequential curriculum's errors after each block are kept in the checkpo
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -40,8 +41,8 @@ from .metrics import epoch_mode_numbers
 from .rundir import CurriculumBlock, CurriculumMovement, CurriculumReport
 from .targets import Targets
 
-__all__ = ["FORGETTING_MODES", "Curriculum", "curriculum_report", "epoch_order", "movement_errors",
-           "movement_order", "movement_segments", "reorder_targets"]
+__all__ = ["FORGETTING_MODES", "Curriculum", "composite_targets", "curriculum_report", "epoch_order",
+           "movement_errors", "movement_order", "movement_segments", "reorder_targets"]
 
 #: The test modes (``architecture.TEST_MODES``) each movement is measured in.
 FORGETTING_MODES = ("feedback", "feedforward")
@@ -103,6 +104,59 @@ def reorder_targets(targets: Targets, order: list[int]) -> Targets:
     first = segments[order[0]][0]
     initial = targets.initial.copy() if first == 0 else targets.angles[first - 1].copy()
     return replace(targets, angles=targets.angles[rows].copy(), context=targets.context[rows].copy(), initial=initial)
+
+
+def composite_targets(targets: Targets, groups: Sequence[int], parts: Sequence[int]) -> Targets:
+    """A demonstration no module saw whole: each joint group performs another trained movement at once.
+
+    Joint j follows movement ``parts[groups[j]]`` from that movement's start (its angles
+    and its starting posture), all of them together, for as many steps as the shortest
+    of them lasts: the composite of the thesis' future work (the right arm doing one
+    movement and the left foot another, one module for each).
+
+    Parameters
+    ----------
+    targets
+        The trained targets.
+    groups
+        (J,) the group of each joint, 0 … G − 1 (``ArchitectureSpec.joint_groups``).
+    parts
+        (G,) the movement (an index of ``movement_segments(targets.context)``) each group performs.
+
+    Returns
+    -------
+    Targets
+        The composite, named ``targets.name + " composite"``; its context is group 0's
+        movement at every step (the truth per group is ``parts``).
+
+    Raises
+    ------
+    ValueError
+        When ``groups`` does not give every joint a group of ``parts``, or a part is not a movement.
+
+    Examples
+    --------
+    >>> t = Targets("two", ("a", "b"), np.array([[1., 5.], [2., 6.], [3., 7.], [4., 8.]]), np.zeros(2),
+    ...             np.array([0, 0, 1, 1]), ("A", "B"))
+    >>> composite_targets(t, [0, 1], [0, 1]).angles.tolist()  # joint a does A while b does B
+    [[1.0, 7.0], [2.0, 8.0]]
+    """
+    segments = movement_segments(targets.context)
+    groups = np.asarray(groups, dtype=np.int64)
+    if groups.shape != (len(targets.joints),) or groups.min(initial=0) < 0 or groups.max(initial=0) >= len(parts):
+        raise ValueError(f"groups {groups.tolist()} must give each of the {len(targets.joints)} joints one of "
+                         f"{len(parts)} groups")
+    if not all(0 <= k < len(segments) for k in parts):
+        raise ValueError(f"parts {list(parts)} must be movements 0 … {len(segments) - 1}")
+    steps = min(segments[parts[g]][1] - segments[parts[g]][0] for g in set(groups.tolist()))
+    angles = np.empty((steps, len(targets.joints)))
+    initial = np.empty(len(targets.joints))
+    for j, g in enumerate(groups):
+        start = segments[parts[g]][0]
+        angles[:, j] = targets.angles[start:start + steps, j]
+        initial[j] = targets.initial[j] if start == 0 else targets.angles[start - 1, j]
+    context = np.full(steps, segments[parts[groups[0]]][2], dtype=np.int64)
+    return replace(targets, name=f"{targets.name} composite", angles=angles, initial=initial, context=context)
 
 
 def movement_order(n_movements: int, seed: int) -> list[int]:

@@ -61,6 +61,7 @@ __all__ = [
     "mode_numbers",
     "nmi",
     "nmi_prior_context",
+    "p_controller_angles",
     "purity",
     "rp_context_spread",
     "rp_lambda_corr",
@@ -487,3 +488,31 @@ def tuned_feedback(imitator: Imitator, targets: Targets | None, feedforward: boo
                for gain in FEEDBACK_GAINS}
     best = min(FEEDBACK_GAINS, key=lambda gain: numbers[gain]["tracking_mae_deg"])
     return best, numbers[best]
+
+
+def p_controller_angles(targets: Targets, robot, limit: float) -> np.ndarray:
+    """The zero-lag P controller's epoch, u_t = clip((θ'_t − θ_t)/Δt, ±limit): the angles θ_{t+1}.
+
+    The strongest controller without learning a reviewer would try: it sees the state it
+    acts on (no one-step lag) and asks for the whole remaining step at once.
+
+    Parameters
+    ----------
+    targets
+        The sequence to track, from its ``initial`` pose.
+    robot
+        A ``sim.robot.Robot`` over the targets' joints; it is reset and stepped.
+    limit
+        The command's bound (rad/s), M of the architecture.
+
+    Returns
+    -------
+    numpy.ndarray
+        (T, J) the angles reached after every step.
+    """
+    theta = robot.reset(targets.initial)
+    reached = np.zeros_like(targets.angles)
+    for t, target in enumerate(targets.angles):
+        theta = robot.step(np.clip((target - theta) / robot.control_dt, -limit, limit))
+        reached[t] = theta
+    return reached

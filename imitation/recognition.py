@@ -138,8 +138,10 @@ def _cosine(dot, sq_a, sq_b):
 
 
 @numba.njit(cache=True)
-def _evidence(w, nets, memory, output_gain, demo, span, dt, fwd_sq, inv_sq, fwd_cos, inv_cos, change, headroom, skip):
-    """Every module's squared errors and cosines at every step (module docstring)."""
+def _evidence(w, nets, memory, output_gain, demo, span, dt, fwd_sq, inv_sq, fwd_cos, inv_cos, change, headroom, skip,
+              mask):
+    """Every module's squared errors and cosines at every step (module docstring), over the
+    joints j with ``mask[j]`` (the networks see every joint)."""
     steps, nj = demo.shape[0] - 1, demo.shape[1]
     n = nets.shape[0] // 3
     size = max(nets[:, 1].max(), nets[:, 2].max(), nets[:, 3].max())
@@ -163,16 +165,20 @@ def _evidence(w, nets, memory, output_gain, demo, span, dt, fwd_sq, inv_sq, fwd_
                 add_direct(w, skip + i * nj, x, nj, y, nj)
             s_u, uv, uu, vv = 0.0, 0.0, 0.0, 0.0
             for j in range(nj):
+                x[nj + j] = y[j]  # the forward model's command input: the paired inverse output
+                if not mask[j]:
+                    continue
                 v = (demo[t + 1, j] - demo[t, j]) * span[j] / dt
                 u = min(max(headroom * output_gain * (2.0 * y[j] - 1.0), -output_gain), output_gain)
                 s_u += (u - v) * (u - v)
                 uv += u * v
                 uu += u * u
                 vv += v * v
-                x[nj + j] = y[j]  # the forward model's command input: the paired inverse output
             elman_forward(w, nets[kf, 0], nets[kf, 1], nets[kf, 2], nets[kf, 3], x, hf, hf_new, y)
             s_f, pa, pp, aa = 0.0, 0.0, 0.0, 0.0
             for j in range(nj):
+                if not mask[j]:
+                    continue
                 a = demo[t + 1, j] - demo[t, j]  # the demonstrator's displacement Δ_t
                 p = y[j] - demo[t, j]  # the predicted one Δ̂_t
                 s_f += (a - p) * (a - p)
@@ -201,12 +207,13 @@ def _direction_weight(cos: np.ndarray, winner: np.ndarray) -> np.ndarray:
 def _weigh_by_direction(sq: np.ndarray, cos: np.ndarray, winner: np.ndarray) -> np.ndarray:
     """|·|² (1 − cos)^(2ρ_t) of the module docstring; factor 1 where there is no direction."""
     rho = _direction_weight(cos, winner)[:, None]
-    return sq * (1.0 - np.nan_to_num(cos, nan=0.0)) ** (2.0 * rho)
+    return sq * np.maximum(1.0 - np.nan_to_num(cos, nan=0.0), 0.0) ** (2.0 * rho)  # (cos may round above 1)
 
 
 def module_evidence(weights: np.ndarray, nets: np.ndarray, output_gain: float, demo: np.ndarray,
                     span: np.ndarray, dt: float, memory: tuple[bool, bool] = (True, True),
-                    change: bool = False, headroom: float = 1.0, skip: int = -1) -> tuple[np.ndarray, np.ndarray]:
+                    change: bool = False, headroom: float = 1.0, skip: int = -1,
+                    joints: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Every module's forward and inverse errors along a demonstration.
 
     Parameters
@@ -234,19 +241,26 @@ def module_evidence(weights: np.ndarray, nets: np.ndarray, output_gain: float, d
     skip
         Where the inverse models' direct weights start in ``weights`` (``inverse_skip``;
         module i's J weights at ``skip + i·J``), −1 without them.
+    joints
+        (J,) bool: the joints whose errors count (one joint group's, for responsibilities per
+        group); None: every joint.
 
     Returns
     -------
     tuple of numpy.ndarray
         (T, n) e_f and (T, n) e_u of the module docstring: the squared errors, each
-        weighted by its direction.
+        weighted by its direction (by size alone over a single joint, whose direction is
+        only a sign).
     """
     steps, n = demo.shape[0] - 1, nets.shape[0] // 3
     fwd_sq, inv_sq, fwd_cos, inv_cos = (np.zeros((steps, n)) for _ in range(4))
     _evidence(np.ascontiguousarray(weights, dtype=np.float64), nets, np.array(memory, dtype=np.bool_),
               float(output_gain), np.ascontiguousarray(demo, dtype=np.float64),
               np.ascontiguousarray(span, dtype=np.float64), float(dt), fwd_sq, inv_sq, fwd_cos, inv_cos,
-              change, float(headroom), int(skip))
+              change, float(headroom), int(skip),
+              np.ones(demo.shape[1], dtype=np.bool_) if joints is None else np.asarray(joints, dtype=np.bool_))
+    if joints is not None and np.count_nonzero(joints) == 1:  # one joint: its direction is a sign, (1 − cos) ∈ {0, 2}
+        return fwd_sq, inv_sq  # would erase the size; the size alone
     winner = (fwd_sq * inv_sq).argmin(axis=1)  # by size alone: whose direction ρ is judged on
     return _weigh_by_direction(fwd_sq, fwd_cos, winner), _weigh_by_direction(inv_sq, inv_cos, winner)
 
@@ -392,8 +406,9 @@ def filter_log_evidence(evidence: np.ndarray, switch_prob: float | np.ndarray) -
     alpha = np.broadcast_to(np.asarray(switch_prob, dtype=np.float64), (steps,))
     lam = np.empty((steps, n))
     prev = np.full(n, 1.0 / n)
-    for t in range(steps):
-        a = np.log((1.0 - alpha[t]) * prev + alpha[t] / n) + evidence[t]
-        a = np.exp(a - a.max())
-        prev = lam[t] = a / a.sum()
+    with np.errstate(divide="ignore"):  # log 0 = −inf where α_t = 0 and a λ has underflowed: it stays out
+        for t in range(steps):
+            a = np.log((1.0 - alpha[t]) * prev + alpha[t] / n) + evidence[t]
+            a = np.exp(a - a.max())
+            prev = lam[t] = a / a.sum()
     return lam

@@ -412,6 +412,8 @@ class RunDir:
     EVAL_RRD = "eval.rrd"
     #: `dance recognize`'s outputs (imitation.recognize)
     RECOGNITION = ("recognition.csv", "recognition.json", "recognition.rrd")
+    #: `dance compose`'s outputs (imitation.composite)
+    COMPOSITES = ("composites.csv", "composites.json")
     EVAL_DETAIL = "eval/epoch_eval.parquet"
     FIGURES = "figures"
     FIGURES_INDEX = "figures.json"
@@ -570,13 +572,13 @@ class RunDir:
         return f"{self.eval_json} is from epoch {made_from}, the run is at {now}: run `dance run {self.path}` again"
 
     def derived_outputs(self) -> list[Path]:
-        """What the later stages made from the checkpoint (eval, recognition, figures, the eval video), as found.
+        """What the later stages made from the checkpoint (eval, recognition, composites, figures, the eval video), as found.
 
         A resumed run trains on, so these describe an older checkpoint; the videos of
         training epochs (``video_N.mp4``) stay right, as their epochs' detail files do.
         """
         found = [self.eval_json, self.eval_rrd, self.eval_detail, self.video("eval")]
-        found += [self.path / name for name in self.RECOGNITION]
+        found += [self.path / name for name in self.RECOGNITION + self.COMPOSITES]
         if self.figures_dir.is_dir():
             found += sorted(p for p in self.figures_dir.iterdir() if p.is_file())
         return [p for p in found if p.is_file()]

@@ -5,7 +5,7 @@ the kernels' storage tricks: every network is run through its unpacked weight bl
 λ is formed in the log domain from the variant's priors, and the weight changes of all
 networks of a step are computed before any is applied. Used by ``test_networks`` (the
 thesis scheme, truncated BPTT, both couplings) and ``test_variants`` (every variant,
-online and batch learning, the predictors' two inputs).
+online and batch learning, the predictors' two inputs, responsibilities per joint group).
 """
 
 from __future__ import annotations
@@ -73,6 +73,13 @@ class _Networks:
         return np.concatenate([g_in.ravel(), g_ctx.ravel(), g_bh, g_out.ravel(), g_bo])
 
 
+def _proportioned(lam: np.ndarray, P: float) -> np.ndarray:
+    """Thesis §6.4.4: the winner's λ × P, renormalised."""
+    boosted = lam.copy()
+    boosted[np.argmax(lam)] *= P
+    return boosted / boosted.sum()
+
+
 def reference_epochs(spec: ArchitectureSpec, targets: Targets, w: np.ndarray, epochs: int = 1) -> list[dict]:
     """``epochs`` learning epochs from ``targets.initial``; ``w`` (weights and state) changes in place.
 
@@ -91,6 +98,7 @@ def reference_epochs(spec: ArchitectureSpec, targets: Targets, w: np.ndarray, ep
     C = ctx.shape[1]
     owned_mean = w[off + 1 + n:off + 1 + n + C * n].reshape(C, n) if spec.ownership > 0 else None  # views into w
     owned_steps = w[off + 1 + n + C * n:off + 1 + n + C * n + C] if spec.ownership > 0 else None
+    groups = np.asarray(spec.joint_groups or (0,) * spec.n_joints)
     logs = []
     for epoch in range(epochs):
         sigma = spec.sigma
@@ -101,7 +109,7 @@ def reference_epochs(spec: ArchitectureSpec, targets: Targets, w: np.ndarray, ep
         theta = robot.reset(targets.initial)
         x = robot.scale(theta)
         u_fb = np.zeros(spec.n_joints)
-        sq_prev, lam_prev = None, None
+        sq_prev, lam_prev, lam_joint_prev = None, None, None
         out = {"lam": [], "p": [], "u": [], "theta": []}
         for t in range(T):
             rp_x = ctx[t] if spec.rp_input == "context" else np.concatenate([ctx[t], x])
@@ -112,27 +120,39 @@ def reference_epochs(spec: ArchitectureSpec, targets: Targets, w: np.ndarray, ep
             a = np.log(np.maximum(p, 1e-300))
             if s.conscience:
                 a = a - spec.balance * np.log(np.maximum(n * usage, 1e-300))
-            if s.temporal and t > 0:
-                a = a + np.log((1 - spec.switch_prior) * lam_prev + spec.switch_prior / n)
             c = int(np.argmax(ctx[t])) if ctx[t].max() > 0.5 else -1
             if owned_mean is not None and c >= 0:  # ownership: −γ max over other seen contexts of F[c', i]
                 others = [k for k in range(C) if k != c and owned_steps[k] > 0]
                 gamma = spec.ownership * (1.0 - math.exp(-epoch / spec.ownership_onset) if spec.ownership_onset > 0 else 1.0)
                 a = a - gamma * (owned_mean[others].max(axis=0) if others else np.zeros(n))
-            evidence = np.zeros(n) if sq_prev is None else -sq_prev / (2 * sigma**2)  # t = 0: the priors alone
-            lam = np.exp(a + evidence - np.max(a + evidence))
-            lam /= lam.sum()
+            evidence = np.zeros(n) if sq_prev is None else -sq_prev.sum(axis=1) / (2 * sigma**2)  # t = 0: the priors
             lik = np.exp(evidence - evidence.max())
             lik /= lik.sum()
-            u = u_fb + sum(lam[i] * u_mod[i] for i in range(n))  # (5.5)
+            if spec.n_groups == 1:
+                if s.temporal and t > 0:
+                    a = a + np.log((1 - spec.switch_prior) * lam_prev + spec.switch_prior / n)
+                lam = np.exp(a + evidence - np.max(a + evidence))
+                lam /= lam.sum()
+                lam_joint = np.tile(lam, (spec.n_joints, 1))
+            else:  # each group: its joints' evidence and its own temporal prior
+                lam_joint = np.empty((spec.n_joints, n))
+                for grp in range(spec.n_groups):
+                    mine = groups == grp
+                    ag = a.copy()
+                    if s.temporal and t > 0:
+                        ag = ag + np.log((1 - spec.switch_prior) * lam_joint_prev[mine][0] + spec.switch_prior / n)
+                    ev = np.zeros(n) if sq_prev is None else -sq_prev[:, mine].sum(axis=1) / (2 * sigma**2)
+                    lg = np.exp(ag + ev - np.max(ag + ev))
+                    lam_joint[mine] = lg / lg.sum()
+                lam = lam_joint.mean(axis=0)  # the joints' mean
+            u = u_fb + sum(lam_joint[:, i] * u_mod[i] for i in range(n))  # (5.5), each joint by its group's λ
             xhat = [nets.run((i, FWD), np.concatenate([x, y_inv[i] if spec.coupling == "paired" else (u / M + 1) / 2]))
                     for i in range(n)]
             theta = robot.step(u)
             x_next = robot.scale(theta)
             u_fb = K * (targets.angles[t] - theta)  # (5.4)
-            lam_l = lam.copy()
-            lam_l[np.argmax(lam)] *= P
-            lam_l /= lam_l.sum()
+            lam_l = _proportioned(lam, P)
+            learn_joint = np.array([_proportioned(row, P) for row in lam_joint])  # (J, n): each output's gate
             if s.conscience:
                 usage += spec.usage_rate * (lam - usage)
             if owned_mean is not None and c >= 0:
@@ -140,10 +160,11 @@ def reference_epochs(spec: ArchitectureSpec, targets: Targets, w: np.ndarray, ep
                 owned_mean[c] += (lam - owned_mean[c]) / owned_steps[c]
             rp_target = {0: lam_l, 1: lam, 2: lik}[s.rp_target]
             step = np.zeros_like(w)
-            for i in range(n):  # (5.6)
+            for i in range(n):  # (5.6); per joint group: each output's error gated by its group's λ̃
+                gate = learn_joint[:, i] if spec.n_groups > 1 else lam_l[i]
                 for kind, y, err, scale in (
-                    (FWD, xhat[i], x_next - xhat[i], rates[FWD] * lam_l[i]),
-                    (INV, y_inv[i], u_fb / (2 * M), rates[INV] * lam_l[i]),
+                    (FWD, xhat[i], (x_next - xhat[i]) * gate, rates[FWD]),
+                    (INV, y_inv[i], u_fb / (2 * M) * gate, rates[INV]),
                     (RP, np.array([p[i]]), np.array([rp_target[i] - p[i]]), rates[RP]),
                 ):
                     dw = nets.change((i, kind), t, y, err, scale)
@@ -152,8 +173,8 @@ def reference_epochs(spec: ArchitectureSpec, targets: Targets, w: np.ndarray, ep
                 w += step
             else:
                 batch += step
-            sq_prev = np.array([np.sum((x_next - xh) ** 2) for xh in xhat])
-            lam_prev = lam
+            sq_prev = np.array([(x_next - xh) ** 2 for xh in xhat])  # (n, J)
+            lam_prev, lam_joint_prev = lam, lam_joint
             x = x_next
             out["lam"].append(lam); out["p"].append(p); out["u"].append(u); out["theta"].append(theta.copy())
         w += batch
