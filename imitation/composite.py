@@ -85,6 +85,8 @@ def _limb_names(joints: tuple[str, ...], groups: tuple[int, ...]) -> list[str]:
 def limb_composites(targets: Targets) -> list[tuple[str, tuple[int, ...], list[int]]]:
     """Every composite of two distinct movements: the arms one and the legs the other (arms only: each arm one).
 
+    A movement the dance performs more than once is taken from its first performance.
+
     Parameters
     ----------
     targets
@@ -94,25 +96,28 @@ def limb_composites(targets: Targets) -> list[tuple[str, tuple[int, ...], list[i
     -------
     list of (name, groups, parts)
         The limb groups of the targets' joints and, per limb, the movement it performs
-        (``curriculum.composite_targets``); empty for fewer than two movements or two limb
-        kinds (one arm, or one leg, alone).
+        (an index of ``movement_segments``, ``curriculum.composite_targets``); empty for
+        fewer than two movements or two limb kinds (one arm, or one leg, alone).
     """
     groups = joint_groups(targets.joints, "limbs")
     segments = movement_segments(targets.context)
-    if not groups or len(segments) < 2:
+    first = {}  # each movement's first performance (a dance may repeat its movements)
+    for k, (_, _, context) in enumerate(segments):
+        first.setdefault(context, k)
+    if not groups or len(first) < 2:
         return []
     limbs = _limb_names(targets.joints, groups)
     legs = any(name.endswith("leg") for name in limbs)
     arms = any(name.endswith("arm") for name in limbs)
     if legs and arms:
-        first, second, side = "arms", "legs", lambda name: name.endswith("arm")
+        one, other, side = "arms", "legs", lambda name: name.endswith("arm")
     elif len({name[:2] for name in limbs}) > 1:
-        first, second, side = "right", "left", lambda name: name.startswith("r_")
+        one, other, side = "right", "left", lambda name: name.startswith("r_")
     else:
         return []
-    label = [targets.labels[k] for _, _, k in segments]
-    return [(f"{first} {label[a]} + {second} {label[b]}", groups, [a if side(name) else b for name in limbs])
-            for a, b in itertools.permutations(range(len(segments)), 2)]
+    return [(f"{one} {targets.labels[a]} + {other} {targets.labels[b]}", groups,
+             [first[a] if side(name) else first[b] for name in limbs])
+            for a, b in itertools.permutations(sorted(first), 2)]
 
 
 def _owner_share(lam_joint: np.ndarray, groups: tuple[int, ...], parts: list[int], owners: list[int | None]) -> float | None:
@@ -159,7 +164,7 @@ def compose(run_dir: str | Path, groups: str = "limbs", out: str | Path | None =
         raise InputError(run.files.checkpoint, "no epoch trained yet; nothing to imitate with")
     made = limb_composites(run.targets)
     if not made:
-        raise InputError(run.files.path, f"{len(movement_segments(run.targets.context))} movement(s) over "
+        raise InputError(run.files.path, f"{len(set(run.targets.context.tolist()))} movement(s) over "
                                          f"{', '.join(run.targets.joints)}: composites need two movements and two limbs")
     assignment = run.files.training_assignment() or {}
     segments = movement_segments(run.targets.context)

@@ -13,10 +13,11 @@ from _helpers import dance_command, dance_env
 
 from dance.core.errors import InputError
 from imitation.architecture import Imitator
+from imitation.composite import limb_composites
 from imitation.config import architecture_spec, joint_groups, load_config
 from imitation.curriculum import composite_targets
 from imitation.metrics import epoch_mode_numbers
-from imitation.targets import load_targets
+from imitation.targets import Targets, load_targets
 from imitation.trainer import load_run, train
 
 LIMBS = (0, 1, 2, 3)  # Ks' joints r_shoulder_x, l_shoulder_x, r_hip_y, l_hip_y: one limb each
@@ -119,3 +120,17 @@ def test_dance_compose_writes_every_composite_beside_the_baselines(ks_run, tmp_p
     bad = subprocess.run(dance_command("compose", ks_run.files.path, "--groups", "body", "--out", tmp_path / "d"),
                          env=dance_env(), capture_output=True, text=True)
     assert bad.returncode == 2 and not (tmp_path / "d").exists()
+
+
+def test_a_repeated_movement_makes_one_composite_per_pair_of_movements():
+    """A dance that performs its movements again (the tennis serve's five serves) gives one composite
+    per ordered pair of distinct movements, each from its first performance."""
+    joints = ("r_shoulder_x", "l_shoulder_x")
+    angles = np.arange(12.0).reshape(6, 2)
+    targets = Targets("rep", joints, angles, np.zeros(2), np.array([0, 0, 1, 1, 0, 0]), ("A", "B"))
+    made = limb_composites(targets)
+    assert [(name, parts) for name, _, parts in made] == [("right A + left B", [0, 1]), ("right B + left A", [1, 0])]
+    composite = composite_targets(targets, made[0][1], made[0][2])
+    np.testing.assert_array_equal(composite.angles, [[0.0, 5.0], [2.0, 7.0]])  # A's first steps beside B's
+    np.testing.assert_array_equal(composite.initial, [0.0, angles[1, 1]])  # each joint from where its movement began
+    assert limb_composites(Targets("one", joints, angles, np.zeros(2), np.zeros(6, dtype=np.int64), ("A",))) == []
