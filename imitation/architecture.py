@@ -191,9 +191,13 @@ with the variant's priors as for the body (the temporal prior π^g from the grou
 Σ_i λ_t^{g(j),i} u_t,j^i, and each output j of every forward and inverse model learns with
 its group's λ̃^{g(j)} in place of the module's one λ̃^i. Everything that asks for one
 responsibility per module — the predictors' target, the usages, the ownership means, the
-metrics — takes λ_t = Σ_g (J_g / J) λ_t^g, the joints' mean. Without the label the
-priors are recognised per group as well, each from its own joints' errors and motion
-(``Imitator.recognised_group_priors``), and given to the epoch as (T, G, n). The grouping
+metrics — takes λ_t = Σ_g (J_g / J) λ_t^g, the joints' mean. Without the label the test
+modes recognise the priors from the whole body, as with one group (a movement of the dances
+is a movement of the whole body; a limb that holds still says nothing of which it is, and
+per limb the Ks runs' no-label NMI fell from 0.94 to 0.89), and each group's own
+likelihood then weighs them; for a composite, each group's priors are recognised from its own
+joints' errors and motion (``Imitator.recognised_group_priors``, given to the epoch as
+(T, G, n); ``dance compose``). The grouping
 does not change the weights, so a run trained with one λ can act with one per group
 (``dance compose``, ``imitation.composite``). With one group the kernel is the one-λ
 epoch, bit for bit.
@@ -1534,8 +1538,9 @@ class Imitator:
         mode
             ``feedback`` (as trained), ``feedforward`` (K = 0: the inverse models alone) or
             ``no_context`` (no label: the priors recognised from the targets,
-            ``recognised_group_priors()``, per joint group; with one group
-            ``recognised_priors()``), ``no_context_feedforward`` (neither).
+            ``recognised_priors()``, from the whole body: the dances' movements are
+            movements of the whole body; ``dance compose`` recognises per joint group),
+            ``no_context_feedforward`` (neither).
         targets
             Another sequence to imitate (``epoch``); None: this imitator's.
 
@@ -1554,4 +1559,4 @@ class Imitator:
         feedback, given_context = TEST_MODES[mode]
         return self.epoch(learn=False, feedback_gain=None if feedback else 0.0,
                           context=None if given_context else self.constant_context(targets),
-                          prior=None if given_context else self.recognised_group_priors(targets=targets), targets=targets)
+                          prior=None if given_context else self.recognised_priors(targets=targets), targets=targets)

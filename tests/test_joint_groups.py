@@ -85,7 +85,7 @@ def test_config_groups_the_joints_by_limb_and_trains(tmp_path):
     result = train(config, tmp_path / "run", progress=False)
     run = load_run(result.dir)
     assert run.spec.joint_groups == spec.joint_groups
-    log = run.imitator.imitate("no_context")  # recognised per limb
+    log = run.imitator.imitate("no_context")  # the body's recognised priors, each limb's own likelihood
     assert not np.allclose(log.lam_joint[:, 0], log.lam_joint[:, 6])
 
 

@@ -104,7 +104,7 @@ def test_feedforward_has_no_feedback_and_no_context_a_constant_input(ks_run):
     assert np.abs(fb).sum() > 0
     log = imitator.imitate("feedforward")
     assert not log.u_fb.any()  # K = 0: u_fb is zero at every step
-    np.testing.assert_array_equal(log.u, np.einsum("ti,tij->tj", log.lam, log.u_mod))
+    np.testing.assert_array_equal(log.u, np.einsum("tji,tij->tj", log.lam_joint, log.u_mod))  # each joint by its limb's λ
     log = imitator.imitate("no_context")
     for i in range(n):
         np.testing.assert_array_equal(log.inputs[3 * i + RP, :, :c], 1.0 / c)
