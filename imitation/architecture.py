@@ -235,6 +235,7 @@ from .recognition import (
     RecognitionSettings,
     demonstration_motion,
     filter_responsibilities,
+    group_evidence,
     module_evidence,
 )
 from .targets import Targets
@@ -1495,8 +1496,9 @@ class Imitator:
         """
         demo = self._demonstration(targets)
         groups = np.asarray(self.spec.joint_groups or (0,) * self.spec.n_joints)
-        return np.stack([filter_responsibilities(*self._evidence(demo, groups == g), settings,
-                                                 demonstration_motion(demo[:, groups == g]))
+        evidence = group_evidence(self.weights, self._nets, self.spec.output_gain, demo, self._plant.span,
+                                  self.robot.control_dt, groups, *self._evidence_options())
+        return np.stack([filter_responsibilities(*evidence[g], settings, demonstration_motion(demo[:, groups == g]))
                          for g in range(self.spec.n_groups)], axis=1)
 
     def demonstration_evidence(self, targets: Targets | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -1514,12 +1516,15 @@ class Imitator:
         """
         return self._evidence(self._demonstration(targets))
 
-    def _evidence(self, demo: np.ndarray, joints: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """``demonstration_evidence`` of the (T + 1, J) scaled postures ``demo`` (over the ``joints`` mask)."""
-        memory = (NETWORK_KINDS[FWD] in self.spec.memory, NETWORK_KINDS[INV] in self.spec.memory)
+    def _evidence(self, demo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``demonstration_evidence`` of the (T + 1, J) scaled postures ``demo``."""
         return module_evidence(self.weights, self._nets, self.spec.output_gain, demo, self._plant.span,
-                               self.robot.control_dt, memory, self.spec.inverse_input == "change", self.spec.output_headroom,
-                               self.spec.skip_offset, joints)
+                               self.robot.control_dt, *self._evidence_options())
+
+    def _evidence_options(self) -> tuple[tuple[bool, bool], bool, float, int]:
+        """``module_evidence``'s memory, change, headroom and skip for this architecture."""
+        memory = (NETWORK_KINDS[FWD] in self.spec.memory, NETWORK_KINDS[INV] in self.spec.memory)
+        return memory, self.spec.inverse_input == "change", self.spec.output_headroom, self.spec.skip_offset
 
     def demonstration_motion(self, targets: Targets | None = None) -> np.ndarray:
         """(T,) the demonstrator's motion |d_t+1 − d_t| in the scaled postures (``recognition.demonstration_motion``)."""

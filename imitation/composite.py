@@ -41,7 +41,7 @@ from dance.core.errors import InputError
 from dance.core.files import OutputSet
 
 from .architecture import Imitator
-from .config import RESPONSIBILITY_GROUPS, joint_groups
+from .config import RESPONSIBILITY_GROUPS, joint_groups, limb_of
 from .curriculum import composite_targets, movement_segments
 from .metrics import epoch_mode_numbers, p_controller_angles, tuned_feedback
 from .rundir import RunDir
@@ -75,11 +75,7 @@ class Composites:
 
 def _limb_names(joints: tuple[str, ...], groups: tuple[int, ...]) -> list[str]:
     """r_arm, l_arm, r_leg, l_leg for each limb group (``config.joint_groups(…, "limbs")``)."""
-    names = []
-    for g in range(max(groups) + 1):
-        name = joints[groups.index(g)]
-        names.append(name[:2] + ("arm" if name[2:].startswith(("shoulder", "elbow")) else "leg"))
-    return names
+    return [limb_of(joints[groups.index(g)]) for g in range(max(groups) + 1)]
 
 
 def limb_composites(targets: Targets) -> list[tuple[str, tuple[int, ...], list[int]]]:
@@ -198,14 +194,15 @@ def compose(run_dir: str | Path, groups: str = "limbs", out: str | Path | None =
         values = [r["tracking_mae_deg"] for r in rows if r["responsibilities"] == who and r["mode"] == mode]
         medians.setdefault(who, {})[mode] = float(np.median(values))
     names = _limb_names(run.targets.joints, acting["groups"]) if groups == "limbs" else list(run.targets.joints)
+    limbs = _limb_names(run.targets.joints, made[0][1])  # every composite is over the limb groups
     report = {
         "experiment": run.config.experiment, "trained_epochs": run.epochs_done, "n_modules": run.spec.n_modules,
         "groups_by": groups,
         "groups": {names[g]: [j for j, k in zip(run.targets.joints, acting["groups"]) if k == g]
                    for g in range(max(acting["groups"]) + 1)},
         "composites": {name: {limb: run.targets.labels[segments[part][2]]
-                              for limb, part in zip(_limb_names(run.targets.joints, lg), parts)}
-                       for name, lg, parts in made},
+                              for limb, part in zip(limbs, parts)}
+                       for name, _, parts in made},
         "medians": medians, "rows": rows,
     }
     folder = Path(out) if out is not None else run.files.path

@@ -67,6 +67,7 @@ __all__ = [
     "derived_noise_sigma",
     "experiment_names",
     "joint_groups",
+    "limb_of",
     "load_config",
     "resolve",
     "resolve_curriculum",
@@ -799,6 +800,17 @@ def architecture_spec(config: ExperimentConfig, targets: Targets) -> Architectur
     )
 
 
+def limb_of(joint_name: str) -> str:
+    """The limb a robot joint belongs to: ``r_arm``, ``l_arm`` (shoulder, elbow), ``r_leg``, ``l_leg`` (hip, knee, ankle).
+
+    Examples
+    --------
+    >>> limb_of("l_elbow_x"), limb_of("r_ankle_y")
+    ('l_arm', 'r_leg')
+    """
+    return joint_name[:2] + ("arm" if joint_name[2:].startswith(("shoulder", "elbow")) else "leg")
+
+
 def joint_groups(joints: Sequence[str], how: str) -> tuple[int, ...]:
     """The group 0 … G − 1 of each joint for its responsibilities (``responsibility_groups``).
 
@@ -825,7 +837,7 @@ def joint_groups(joints: Sequence[str], how: str) -> tuple[int, ...]:
         return ()
     if how == "joints":
         return tuple(range(len(joints)))
-    limbs = [name[:2] + ("arm" if name[2:].startswith(("shoulder", "elbow")) else "leg") for name in joints]
+    limbs = [limb_of(name) for name in joints]
     first = list(dict.fromkeys(limbs))
     groups = tuple(first.index(limb) for limb in limbs)
     return groups if len(first) > 1 else ()

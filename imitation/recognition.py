@@ -85,7 +85,7 @@ import numpy as np
 from .networks import add_direct, elman_forward
 
 __all__ = ["DEFAULT_SETTINGS", "RecognitionSettings", "demonstration_motion", "filter_log_evidence", "filter_responsibilities",
-           "module_evidence", "running_median", "switching_probabilities"]
+           "group_evidence", "module_evidence", "running_median", "switching_probabilities"]
 
 #: added to the errors before the power law, so a perfect prediction stays finite
 _EPS = 1e-12
@@ -139,14 +139,17 @@ def _cosine(dot, sq_a, sq_b):
 
 @numba.njit(cache=True)
 def _evidence(w, nets, memory, output_gain, demo, span, dt, fwd_sq, inv_sq, fwd_cos, inv_cos, change, headroom, skip,
-              mask):
-    """Every module's squared errors and cosines at every step (module docstring), over the
-    joints j with ``mask[j]`` (the networks see every joint)."""
+              group):
+    """Every module's squared errors and cosines at every step (module docstring), (T, n, G):
+    summed over the joints of each group g (joint j in ``group[j]``; the networks see every
+    joint, so one pass serves every group)."""
     steps, nj = demo.shape[0] - 1, demo.shape[1]
-    n = nets.shape[0] // 3
+    n, ng = nets.shape[0] // 3, fwd_sq.shape[2]
     size = max(nets[:, 1].max(), nets[:, 2].max(), nets[:, 3].max())
     x = np.empty(size)
     y = np.empty(size)
+    s_u, uv, uu, vv = np.empty(ng), np.empty(ng), np.empty(ng), np.empty(ng)
+    s_f, pa, pp, aa = np.empty(ng), np.empty(ng), np.empty(ng), np.empty(ng)
     for i in range(n):
         kf, ki = 3 * i, 3 * i + 1  # module i's forward and inverse model in the net table
         hf = np.zeros(nets[kf, 2])
@@ -163,32 +166,31 @@ def _evidence(w, nets, memory, output_gain, demo, span, dt, fwd_sq, inv_sq, fwd_
             elman_forward(w, nets[ki, 0], nets[ki, 1], nets[ki, 2], nets[ki, 3], x, hi, hi_new, y)
             if skip >= 0:  # the direct weights v'_j → y_j (architecture ``inverse_skip``)
                 add_direct(w, skip + i * nj, x, nj, y, nj)
-            s_u, uv, uu, vv = 0.0, 0.0, 0.0, 0.0
+            s_u[:], uv[:], uu[:], vv[:] = 0.0, 0.0, 0.0, 0.0
             for j in range(nj):
-                x[nj + j] = y[j]  # the forward model's command input: the paired inverse output
-                if not mask[j]:
-                    continue
+                g = group[j]
                 v = (demo[t + 1, j] - demo[t, j]) * span[j] / dt
                 u = min(max(headroom * output_gain * (2.0 * y[j] - 1.0), -output_gain), output_gain)
-                s_u += (u - v) * (u - v)
-                uv += u * v
-                uu += u * u
-                vv += v * v
+                s_u[g] += (u - v) * (u - v)
+                uv[g] += u * v
+                uu[g] += u * u
+                vv[g] += v * v
+                x[nj + j] = y[j]  # the forward model's command input: the paired inverse output
             elman_forward(w, nets[kf, 0], nets[kf, 1], nets[kf, 2], nets[kf, 3], x, hf, hf_new, y)
-            s_f, pa, pp, aa = 0.0, 0.0, 0.0, 0.0
+            s_f[:], pa[:], pp[:], aa[:] = 0.0, 0.0, 0.0, 0.0
             for j in range(nj):
-                if not mask[j]:
-                    continue
+                g = group[j]
                 a = demo[t + 1, j] - demo[t, j]  # the demonstrator's displacement Δ_t
                 p = y[j] - demo[t, j]  # the predicted one Δ̂_t
-                s_f += (a - p) * (a - p)
-                pa += p * a
-                pp += p * p
-                aa += a * a
-            fwd_sq[t, i] = s_f
-            inv_sq[t, i] = s_u
-            fwd_cos[t, i] = _cosine(pa, pp, aa)
-            inv_cos[t, i] = _cosine(uv, uu, vv)
+                s_f[g] += (a - p) * (a - p)
+                pa[g] += p * a
+                pp[g] += p * p
+                aa[g] += a * a
+            for g in range(ng):
+                fwd_sq[t, i, g] = s_f[g]
+                inv_sq[t, i, g] = s_u[g]
+                fwd_cos[t, i, g] = _cosine(pa[g], pp[g], aa[g])
+                inv_cos[t, i, g] = _cosine(uv[g], uu[g], vv[g])
             for h in range(hi.shape[0]):
                 hi[h] = hi_new[h] if memory[1] else 0.0
             for h in range(hf.shape[0]):
@@ -212,8 +214,7 @@ def _weigh_by_direction(sq: np.ndarray, cos: np.ndarray, winner: np.ndarray) -> 
 
 def module_evidence(weights: np.ndarray, nets: np.ndarray, output_gain: float, demo: np.ndarray,
                     span: np.ndarray, dt: float, memory: tuple[bool, bool] = (True, True),
-                    change: bool = False, headroom: float = 1.0, skip: int = -1,
-                    joints: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                    change: bool = False, headroom: float = 1.0, skip: int = -1) -> tuple[np.ndarray, np.ndarray]:
     """Every module's forward and inverse errors along a demonstration.
 
     Parameters
@@ -241,28 +242,53 @@ def module_evidence(weights: np.ndarray, nets: np.ndarray, output_gain: float, d
     skip
         Where the inverse models' direct weights start in ``weights`` (``inverse_skip``;
         module i's J weights at ``skip + i·J``), −1 without them.
-    joints
-        (J,) bool: the joints whose errors count (one joint group's, for responsibilities per
-        group); None: every joint.
 
     Returns
     -------
     tuple of numpy.ndarray
         (T, n) e_f and (T, n) e_u of the module docstring: the squared errors, each
-        weighted by its direction (by size alone over a single joint, whose direction is
-        only a sign).
+        weighted by its direction.
     """
-    steps, n = demo.shape[0] - 1, nets.shape[0] // 3
-    fwd_sq, inv_sq, fwd_cos, inv_cos = (np.zeros((steps, n)) for _ in range(4))
+    return group_evidence(weights, nets, output_gain, demo, span, dt, np.zeros(demo.shape[1], dtype=np.int64),
+                          memory, change, headroom, skip)[0]
+
+
+def group_evidence(weights: np.ndarray, nets: np.ndarray, output_gain: float, demo: np.ndarray,
+                   span: np.ndarray, dt: float, groups: np.ndarray, memory: tuple[bool, bool] = (True, True),
+                   change: bool = False, headroom: float = 1.0,
+                   skip: int = -1) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``module_evidence`` of every joint group, each over its own joints, from one pass of the networks.
+
+    Parameters
+    ----------
+    weights, nets, output_gain, demo, span, dt, memory, change, headroom, skip
+        As ``module_evidence``.
+    groups
+        (J,) the group 0 … G − 1 of each joint (responsibilities per joint group).
+
+    Returns
+    -------
+    list of tuple of numpy.ndarray
+        Per group, (T, n) e_f and (T, n) e_u, each weighted by its direction — by size alone
+        for a group of one joint among several, whose direction is only a sign ((1 − cos) ∈
+        {0, 2} would erase the size).
+    """
+    groups = np.asarray(groups, dtype=np.int64)
+    steps, n, ng = demo.shape[0] - 1, nets.shape[0] // 3, int(groups.max(initial=0)) + 1
+    fwd_sq, inv_sq, fwd_cos, inv_cos = (np.zeros((steps, n, ng)) for _ in range(4))
     _evidence(np.ascontiguousarray(weights, dtype=np.float64), nets, np.array(memory, dtype=np.bool_),
               float(output_gain), np.ascontiguousarray(demo, dtype=np.float64),
               np.ascontiguousarray(span, dtype=np.float64), float(dt), fwd_sq, inv_sq, fwd_cos, inv_cos,
-              change, float(headroom), int(skip),
-              np.ones(demo.shape[1], dtype=np.bool_) if joints is None else np.asarray(joints, dtype=np.bool_))
-    if joints is not None and np.count_nonzero(joints) == 1:  # one joint: its direction is a sign, (1 − cos) ∈ {0, 2}
-        return fwd_sq, inv_sq  # would erase the size; the size alone
-    winner = (fwd_sq * inv_sq).argmin(axis=1)  # by size alone: whose direction ρ is judged on
-    return _weigh_by_direction(fwd_sq, fwd_cos, winner), _weigh_by_direction(inv_sq, inv_cos, winner)
+              change, float(headroom), int(skip), groups)
+    out = []
+    for g in range(ng):
+        f, u = fwd_sq[:, :, g], inv_sq[:, :, g]
+        if ng > 1 and np.count_nonzero(groups == g) == 1:
+            out.append((f, u))
+            continue
+        winner = (f * u).argmin(axis=1)  # by size alone: whose direction ρ is judged on
+        out.append((_weigh_by_direction(f, fwd_cos[:, :, g], winner), _weigh_by_direction(u, inv_cos[:, :, g], winner)))
+    return out
 
 
 def filter_responsibilities(fwd_sq: np.ndarray, inv_sq: np.ndarray,

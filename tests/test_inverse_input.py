@@ -57,9 +57,9 @@ def test_recognition_gives_the_inverse_models_the_same_input():
     off, n_in, n_hid, n_out = nets[INV]
     results = []
     for change in (True, False):
-        sq = [np.zeros((STEPS, 2)) for _ in range(4)]
+        sq = [np.zeros((STEPS, 2, 1)) for _ in range(4)]  # one group of both joints
         _evidence(imitator.weights, nets, np.array([True, True]), spec.output_gain, demo, span, DT, *sq, change, 1.0, -1,
-                  np.ones(2, dtype=np.bool_))
+                  np.zeros(2, dtype=np.int64))
         results.append(sq[1])  # the inverse models' squared errors
         # step 0 of module 0 by hand (memories start cleared)
         second = ((demo[1] - demo[0]) * span / DT / spec.output_gain + 1) / 2 if change else demo[1]
@@ -94,10 +94,10 @@ def test_recognition_uses_the_inverse_models_direct_weights():
     imitator.weights[skip:spec.n_net_params] = np.linspace(-2.0, 3.0, spec.n_skip)
     demo = np.vstack([imitator.robot.scale(targets.initial)[None, :], imitator.robot.scale(targets.angles)])
     span, nets = imitator._plant.span, spec.net_table()
-    sq = {s: [np.zeros((STEPS, spec.n_modules)) for _ in range(4)] for s in (skip, -1)}
+    sq = {s: [np.zeros((STEPS, spec.n_modules, 1)) for _ in range(4)] for s in (skip, -1)}  # one group
     for s, out in sq.items():
         _evidence(imitator.weights, nets, np.array([True, True]), spec.output_gain, demo, span, DT, *out, True, 1.0, s,
-                  np.ones(demo.shape[1], dtype=np.bool_))
+                  np.zeros(demo.shape[1], dtype=np.int64))
     off, n_in, n_hid, n_out = nets[INV]
     second = ((demo[1] - demo[0]) * span / DT / spec.output_gain + 1) / 2
     x, h, y = np.concatenate([demo[0], second]), np.empty(n_hid), np.empty(n_out)
