@@ -803,6 +803,16 @@ def architecture_spec(config: ExperimentConfig, targets: Targets) -> Architectur
 def limb_of(joint_name: str) -> str:
     """The limb a robot joint belongs to: ``r_arm``, ``l_arm`` (shoulder, elbow), ``r_leg``, ``l_leg`` (hip, knee, ankle).
 
+    Parameters
+    ----------
+    joint_name
+        A joint of ``sim.joints.JOINT_NAMES`` (``r_`` or ``l_``, then the joint).
+
+    Returns
+    -------
+    str
+        The limb's name.
+
     Examples
     --------
     >>> limb_of("l_elbow_x"), limb_of("r_ankle_y")
