@@ -150,8 +150,9 @@ def synth(what: str, out_dir: Path, seed: int) -> None:
 @main.command()
 @click.argument("target", required=False, metavar="[NAME|MARKERS.parquet]")
 @click.option("--spec", default=None, metavar="SPEC.toml",
-              help="Angle spec file, or a shipped spec's name (proreflex14, plugin-gait, plugin-gait-upper, "
-                   "optitrack-baseline, qualisys-animation)  "
+              help="Angle spec file, or a shipped spec's name (proreflex14, plugin-gait, plugin-gait-sacr, "
+                   "plugin-gait-upper, plugin-gait-lower, plugin-gait-lower-sacr, optitrack-baseline, "
+                   "qualisys-animation)  "
                    "[default: the shipped spec whose markers the recording has]")
 @click.option("--rate", type=float, default=20.0, show_default=True, metavar="HZ",
               help="Target rate (the robot's control rate).")

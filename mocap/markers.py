@@ -384,6 +384,14 @@ SKELETONS: dict[str, list[tuple[str, str]]] = {
         ("LANK", "LTOE"), ("LHEE", "LTOE"),
         ("STRN", "RASI"), ("STRN", "LASI"), ("T10", "RPSI"), ("T10", "LPSI"),
     ],
+    # its lower body (the clinical gait set), either pelvis: RPSI/LPSI or one SACR
+    "plugin-gait-lower": [
+        ("RASI", "LASI"), ("LASI", "LPSI"), ("LPSI", "RPSI"), ("RPSI", "RASI"), ("RASI", "SACR"), ("LASI", "SACR"),
+        ("RASI", "RTHI"), ("RTHI", "RKNE"), ("RKNE", "RTIB"), ("RTIB", "RANK"), ("RANK", "RHEE"),
+        ("RANK", "RTOE"), ("RHEE", "RTOE"),
+        ("LASI", "LTHI"), ("LTHI", "LKNE"), ("LKNE", "LTIB"), ("LTIB", "LANK"), ("LANK", "LHEE"),
+        ("LANK", "LTOE"), ("LHEE", "LTOE"),
+    ],
 }
 
 

@@ -18,6 +18,7 @@ import pytest
 
 from dance.core.errors import InputError
 from mocap.formats import read_c3d, read_recording
+from mocap.markers import skeleton_edges
 
 REAL = ["kinematics_tennis_serve.c3d", "kinematics_tennis_serve_nan.c3d", "kinematics_tennis_serve_2players.c3d",
         "dec_real.c3d", "walkingOptiTrack.c3d", "duplicate_labels.c3d"]
@@ -83,6 +84,37 @@ def test_real_samples_read_like_ezc3d(shared_data, ezc3d, name):
     storage_rtol = 0.0 if table.meta["storage"] == "float" else 1e-6  # int * scale: float32 or float64 products
     assert_reads_like(table, labels, points, rtol=storage_rtol)
     assert table.meta["zero_samples"] == 0
+
+
+NEXUS_GAIT = Path(__file__).parent / "data" / "c3d" / "nexus_treadmill_gait.c3d"  # travels with the tests
+
+
+def test_vicon_nexus_gait_capture_reads_like_ezc3d_with_its_model_outputs_kept_out(ezc3d):
+    """A real Vicon Nexus 2.14 export (tests/data/c3d/README.md): 78 markers and 46 model
+    outputs in POINT, force plates in ANALOG, 43 gait events."""
+    table = read_c3d(NEXUS_GAIT)
+    labels, points = peer_points(ezc3d, NEXUS_GAIT)
+    outputs = {n for group in table.meta["non_marker_points"].values() for n in group}
+    assert {g: len(v) for g, v in table.meta["non_marker_points"].items()} == {
+        "ANGLES": 16, "FORCES": 12, "MOMENTS": 10, "POWERS": 8}
+    assert {"LKneeAngles", "RHipPower"} <= outputs and not outputs & set(table.names)
+    keep = [j for j, label in enumerate(labels) if label not in outputs]
+    assert_reads_like(table, [labels[j] for j in keep], points[:, keep])
+    assert (table.n_markers, table.first_frame, table.time_start) == (78, 45, 0.44)
+    assert table.meta["zero_samples"] == 0 and table.meta["warnings"] == []
+    c = ezc3d.c3d(str(NEXUS_GAIT))
+    event = c["parameters"]["EVENT"]
+    names = [f"{side} {label}" for side, label in zip(event["CONTEXTS"]["value"], event["LABELS"]["value"])]
+    peer = sorted(zip(np.round(event["TIMES"]["value"][1], 4), names))
+    assert sorted((round(e.time, 4), e.name) for e in table.events) == peer and len(peer) == 43
+
+
+def test_vicon_nexus_gait_capture_gets_the_lower_body_stick_figure():
+    names = read_c3d(NEXUS_GAIT).names
+    assert skeleton_edges(names)[0] == "plugin-gait-lower"
+    drawn = {frozenset((names[a], names[b])) for a, b in skeleton_edges(names)[1]}
+    assert frozenset(("RKNE", "RTIB")) in drawn and len(drawn) == 18  # every bone but the two to SACR
+    assert skeleton_edges([n for n in names if not n.startswith("R")])[0] is None  # one leg: too little of it
 
 
 def test_real_samples_cover_processors_and_storage(shared_data):

@@ -14,6 +14,7 @@ of skin markers; the real captures below check that.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -156,6 +157,19 @@ FRENCH_UPPER = {"C7": "C7", "T10": "T8", "CLAV": "MAN", "STRN": "XYP"} | {
         ("SHO", "AC"), ("ELB", "EL"), ("WRA", "PSR"), ("WRB", "PSU"))}
 _UPPER = {"C7", "CLAV", "T10", "STRN"} | {f"{S}{m}" for S in "LR" for m in ("SHO", "ELB", "WRA", "WRB")}
 
+
+def _with_sacrum(places: dict[str, tuple[str, tuple[float, float, float]]]) -> dict[str, tuple[str, tuple[float, float, float]]]:
+    """Plug-in-Gait's other pelvis: one SACR marker instead of RPSI/LPSI, the ASIs where the
+    SACR specs' hip centre, mean(ASI, ASI, SACR), is the skeleton's (hip at 95 mm lateral:
+    ASI at 1.5 × that, SACR on the midline)."""
+    out = {k: v for k, v in places.items() if not k.endswith("PSI")}
+    for _, S, y in SIDES:
+        out[f"{S}ASI"] = ("trunk", (50, 142.5 * y, 950))
+    return out | {"SACR": ("trunk", (-100, 0, 950))}
+
+
+_LOWER = {k for k in _plugin_gait_places() if k not in _UPPER}
+
 CASES = {
     # name: (marker places, renaming, the spec find_spec must choose, joints it must give, still hinges)
     "plugin-gait": (_plugin_gait_places(), None, "plugin-gait", 18, ()),
@@ -165,6 +179,12 @@ CASES = {
                           "plugin-gait-upper", 8, ()),
     "french-isb-upper": ({k: v for k, v in _plugin_gait_places().items() if k in _UPPER}, FRENCH_UPPER,
                          "plugin-gait-upper", 8, ()),
+    "plugin-gait-lower": ({k: v for k, v in _plugin_gait_places().items() if k in _LOWER}, None,
+                          "plugin-gait-lower", 10, ()),
+    "cmu-41-lower": ({k: v for k, v in _plugin_gait_places().items() if k in _LOWER}, CMU, "plugin-gait-lower", 10, ()),
+    "plugin-gait-sacr": (_with_sacrum(_plugin_gait_places()), None, "plugin-gait-sacr", 18, ()),
+    "plugin-gait-lower-sacr": ({k: v for k, v in _with_sacrum(_plugin_gait_places()).items() if k not in _UPPER}, None,
+                               "plugin-gait-lower-sacr", 10, ()),
     "optitrack-baseline": (_optitrack_places(), None, "optitrack-baseline", 18, ()),
     "qualisys-animation": (_qualisys_animation_places(), None, "qualisys-animation", 18, ()),
     # proreflex14's elbows and knees are frontal/sagittal-plane angles: exact without Y/Z
@@ -188,13 +208,21 @@ def test_each_marker_set_gets_its_spec_and_the_true_angles(case):
     assert np.degrees(np.abs(df[spec.joint_names[0]] + q[spec.joint_names[0]])).max() > 20
 
 
-def test_every_shipped_spec_is_tested_and_maps_shoulders_elbows_and_full_body_legs():
+def test_every_shipped_spec_is_tested_and_maps_the_arms_and_legs_its_body_part_has():
     assert {CASES[c][2] for c in CASES} == {p.stem for p in shipped_specs()}
     for p in shipped_specs():
         joints = set(load_spec(p).joint_names)
-        assert {f"{s}_{j}" for s in "rl" for j in ("shoulder_x", "shoulder_y", "elbow_x")} <= joints, p.stem
+        if "lower" not in p.stem:
+            assert {f"{s}_{j}" for s in "rl" for j in ("shoulder_x", "shoulder_y", "elbow_x")} <= joints, p.stem
         if "upper" not in p.stem:
             assert {f"{s}_{j}" for s in "rl" for j in ("hip_x", "hip_y", "knee_x")} <= joints, p.stem
+
+
+def test_a_full_body_recording_with_both_pelvis_variants_gets_the_full_spec_with_the_spines():
+    both = _plugin_gait_places() | {"SACR": ("trunk", (-100, 0, 950))}
+    assert find_spec(_markers(_motion(3), both).names).stem == "plugin-gait"
+    lower = {k: v for k, v in both.items() if k not in _UPPER}
+    assert find_spec(_markers(_motion(3), lower).names).stem == "plugin-gait-lower"
 
 
 def test_aliases_bind_to_the_recordings_names_and_are_reported():
@@ -227,7 +255,11 @@ def test_unknown_set_names_the_closest_spec_and_what_it_lacks():
     with pytest.raises(InputError) as err:
         find_spec(names, "x.c3d")
     msg = str(err.value)
-    assert "no shipped angle spec fits these markers; closest: plugin-gait (lacks RWRA, LWRA, LASI)" in msg
+    assert ("no shipped angle spec fits these markers; closest: plugin-gait-lower (lacks LASI), "
+            "or plugin-gait (lacks RWRA, LWRA, LASI)") in msg
+    lower = [m for m in _markers(_motion(3), _plugin_gait_places()).names if m not in _UPPER and m != "RKNE"]
+    with pytest.raises(InputError, match=r"closest: plugin-gait-lower \(lacks RKNE\); write"):
+        find_spec(lower, "x.c3d")
 
 
 def test_two_subjects_ingested_whole_are_told_to_keep_one():
@@ -301,6 +333,37 @@ def test_qualisys_french_upper_body_capture_fits_plugin_gait_upper_through_alias
     table = read_c3d(shared_data / "duplicate_labels.c3d")  # repeated labels merged by the reader
     got = _check_plausible(table, "plugin-gait-upper")
     assert all(len(v) > 50 for j, v in got.items() if not j.endswith("_z")), {j: len(v) for j, v in got.items()}
+
+
+NEXUS_GAIT = Path(__file__).parent / "data" / "c3d" / "nexus_treadmill_gait.c3d"  # tests/data/c3d/README.md
+
+
+def test_vicon_gait_capture_gets_plugin_gait_lower_and_follows_vicons_own_model():
+    """The real Nexus treadmill walk (Plug-in-Gait lower body with trunk and cluster
+    markers) against the Plug-in-Gait model's own angles that Nexus wrote into the same
+    file (POINT:ANGLES, read here with ezc3d). Flexion and dorsiflexion follow it (r ≥ 0.98,
+    offsets of a few degrees: the hip centre here is mid(ASI, PSI), Plug-in-Gait's a
+    regression from the leg length); the robot's hip_z (the shank about the thigh) is
+    another angle than Plug-in-Gait's hip rotation and is not compared."""
+    ezc3d = pytest.importorskip("ezc3d")
+    table = read_c3d(NEXUS_GAIT)
+    got = _check_plausible(table, "plugin-gait-lower")
+    assert len(got) == 10
+    df = compute_angles(table, load_spec(find_spec(table.names), table.names))
+    c = ezc3d.c3d(str(NEXUS_GAIT))
+    labels = list(c["parameters"]["POINT"]["LABELS"]["value"])
+    model = c["data"]["points"]
+    for S, s in (("R", "r"), ("L", "l")):
+        for ours, theirs, axis, sign in (("hip_x", "HipAngles", 0, 1), ("hip_y", "HipAngles", 1, -1),
+                                         ("knee_x", "KneeAngles", 0, 1), ("ankle_x", "AnkleAngles", 0, 1)):
+            a = np.degrees(df[f"{s}_{ours}"].to_numpy())
+            b = sign * model[axis, labels.index(f"{S}{theirs}")]
+            r = np.corrcoef(a, b)[0, 1]
+            offset = float(np.mean(a - b))
+            assert r >= 0.98 and abs(offset) <= 6.0 and np.std(a - b) <= 4.0, (s, ours, r, offset)
+            # and it can fail: the other side's angle is half a gait cycle away
+            other = sign * model[axis, labels.index(f"{'L' if S == 'R' else 'R'}{theirs}")]
+            assert np.corrcoef(a, other)[0, 1] < 0.5, (s, ours)
 
 
 def test_optitrack_leg_clusters_get_no_spec_and_a_clear_message(shared_data):

@@ -563,7 +563,9 @@ def find_spec(marker_names, recording: str | Path | None = None) -> Path:
 
     A spec fits when the recording has each of its markers under its own name or an alias;
     of those that fit, the one with the most joints wins (then the fewest aliases, then the
-    name), so a full-body set gets a full-body spec and an upper-body set the upper-body one.
+    most markers, then the name), so a full-body set gets a full-body spec and an upper-body
+    set the upper-body one, and a pelvis with both posterior spines and a sacral marker the
+    spec that uses the two spines.
 
     Parameters
     ----------
@@ -580,23 +582,25 @@ def find_spec(marker_names, recording: str | Path | None = None) -> Path:
     Raises
     ------
     InputError
-        No shipped spec fits: the closest one (the smallest share of its markers missing)
-        and the markers it lacks; for the labels of several subjects (``Name:label``), that
-        one subject should be kept (``dance ingest --subject``).
+        No shipped spec fits: the closest one (the one lacking fewest markers, then the one
+        with most joints) and the markers it lacks, and also the one that finds most of the
+        recording's markers where that is another (a full-body set lacking a pelvis and two
+        wrist markers: the lower-body spec lacks the one, the full-body spec all three); for
+        the labels of several subjects (``Name:label``), that one subject should be kept
+        (``dance ingest --subject``).
     """
     names = list(marker_names)
-    fits: list[tuple[int, int, str, Path]] = []
-    closest: tuple[float, int, str, list[str]] | None = None
+    fits: list[tuple[int, int, int, str, Path]] = []
+    near: list[tuple[int, int, str, list[str]]] = []  # each spec that does not fit: markers found, joints, name, missing
     for p in shipped_specs():
         spec = load_spec(p)
         missing = spec.missing(names)
         if not missing:
-            fits.append((-len(spec.joints), len(spec.bind(names).renamed), p.name, p))
+            fits.append((-len(spec.joints), len(spec.bind(names).renamed), -len(spec.markers), p.stem, p))
             continue
-        rank = (len(missing) / len(spec.markers), -len(spec.joints), p.stem, missing)
-        closest = rank if closest is None or rank[:3] < closest[:3] else closest
+        near.append((len(spec.markers) - len(missing), len(spec.joints), p.stem, missing))
     if fits:
-        return min(fits)[3]
+        return min(fits)[-1]
     subjects = sorted({n.split(":", 1)[0] for n in names if ":" in n})
     if len(subjects) > 1:  # a multi-subject file ingested whole: every label carries its subject's prefix
         raise InputError(
@@ -604,7 +608,13 @@ def find_spec(marker_names, recording: str | Path | None = None) -> Path:
             f"these markers belong to {len(subjects)} subjects ({_short_list(subjects, 8)}), each label with its "
             "subject's prefix, so no angle spec fits; ingest the file again with --subject NAME to keep one",
         )
-    lacks = f"; closest: {closest[2]} (lacks {_short_list(closest[3], 8)})" if closest else ""
+    lacks = ""
+    if near:
+        fewest = min(near, key=lambda r: (len(r[3]), -r[1], r[2]))
+        most = min(near, key=lambda r: (-r[0], len(r[3]), -r[1], r[2]))
+        lacks = f"; closest: {fewest[2]} (lacks {_short_list(fewest[3], 8)})"
+        if most is not fewest:
+            lacks += f", or {most[2]} (lacks {_short_list(most[3], 8)})"
     raise InputError(
         recording,
         f"no shipped angle spec fits these markers{lacks}; write a spec for your marker set "
