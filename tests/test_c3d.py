@@ -86,11 +86,11 @@ def test_real_samples_read_like_ezc3d(shared_data, ezc3d, name):
     assert table.meta["zero_samples"] == 0
 
 
-NEXUS_GAIT = Path(__file__).parent / "data" / "c3d" / "nexus_treadmill_gait.c3d"  # travels with the tests
+NEXUS_GAIT = Path(__file__).resolve().parents[1] / "data" / "raw" / "nexus_treadmill_gait.c3d"  # shipped
 
 
 def test_vicon_nexus_gait_capture_reads_like_ezc3d_with_its_model_outputs_kept_out(ezc3d):
-    """A real Vicon Nexus 2.14 export (tests/data/c3d/README.md): 78 markers and 46 model
+    """A real Vicon Nexus 2.14 export (data/raw/README.md): 78 markers and 46 model
     outputs in POINT, force plates in ANALOG, 43 gait events."""
     table = read_c3d(NEXUS_GAIT)
     labels, points = peer_points(ezc3d, NEXUS_GAIT)

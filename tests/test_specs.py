@@ -335,7 +335,7 @@ def test_qualisys_french_upper_body_capture_fits_plugin_gait_upper_through_alias
     assert all(len(v) > 50 for j, v in got.items() if not j.endswith("_z")), {j: len(v) for j, v in got.items()}
 
 
-NEXUS_GAIT = Path(__file__).parent / "data" / "c3d" / "nexus_treadmill_gait.c3d"  # tests/data/c3d/README.md
+NEXUS_GAIT = Path(__file__).resolve().parents[1] / "data" / "raw" / "nexus_treadmill_gait.c3d"  # data/raw/README.md
 
 
 def test_vicon_gait_capture_gets_plugin_gait_lower_and_follows_vicons_own_model():
