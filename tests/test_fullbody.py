@@ -133,3 +133,25 @@ def test_full_body_experiment_from_the_real_capture(tmp_path, shared_data, monke
         assert np.ptp(last[f"actual_{j}"]) > 0.3 * np.ptp(last[f"desired_{j}"]), j
     with np.load(run / "checkpoint.npz", allow_pickle=False) as z:
         assert list(z["targets_labels"]) == ["preparation", "backswing", "strike", "follow-through"]
+
+
+def test_gait_experiment_from_the_shipped_nexus_walk(tmp_path, monkeypatch):
+    """`dance ingest`, `dance angles` (contexts from the capture's gait events), `dance train gait`
+    as imitation/experiments/gait.toml says, a few epochs; the capture ships, so this never skips."""
+    monkeypatch.chdir(tmp_path)
+    runner = CliRunner()
+    missing = runner.invoke(main, ["train", "gait", "--epochs", "2"])
+    assert missing.exit_code == 2 and missing.output.rstrip().endswith(
+        "make it with `dance ingest data/raw/nexus_treadmill_gait.c3d --name gait` then `dance angles gait`")
+    for args in (["ingest", str(REPO / "data/raw/nexus_treadmill_gait.c3d"), "--name", "gait", "--no-rrd"],
+                 ["angles", "gait", "--no-rrd"],
+                 ["train", "gait", "--epochs", "3", "--out", "run", "--no-rrd"]):
+        out = runner.invoke(main, args)
+        assert out.exit_code == 0, out.output
+    angles = json.loads((tmp_path / "data/processed/gait.angles.json").read_text())
+    assert angles["spec"]["name"] == "plugin-gait-lower"
+    assert list(load_config("gait").robot.active) == angles["joint_order"]  # every joint the spec gives
+    names = [c["name"] for c in angles["contexts"]]
+    assert sorted(names) == ["Left Foot Off", "Left Foot Strike", "Right Foot Off", "Right Foot Strike"]
+    summary = json.loads((tmp_path / "run/summary.json").read_text())
+    assert summary["epochs"] == 3 and summary["steps_per_epoch"] == angles["steps_with_context"] == 240
