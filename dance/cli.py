@@ -225,8 +225,8 @@ def train(experiment: str | None, epochs: int | None, seed: int | None, out: Pat
     """Learn to imitate with multiple paired inverse/forward models.
 
     EXPERIMENT is a shipped experiment (ks, cheerleader, ymca; ks-unequal; the full-body
-    tennis-serve from a real capture; the exact 2006 settings ks-thesis,
-    cheerleader-thesis, ymca-thesis) or a CONFIG.toml (your capture: copy an experiment
+    tennis-serve from a real capture; gait, the legs from the shipped gait-lab capture; the
+    exact 2006 settings ks-thesis, cheerleader-thesis, ymca-thesis) or a CONFIG.toml (your capture: copy an experiment
     and point [targets] path at your angles CSV, or --set targets.path=FILE). The robot
     imitates the target sequence epoch after epoch, learning online; a progress bar shows
     the tracking error. Writes RUN_DIR/config.toml, checkpoint.npz, metrics.csv,
