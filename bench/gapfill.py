@@ -3,7 +3,8 @@
 Captures: the real tennis serve (50 Hz, 39 markers, complete), the complete stretches of
 the other real samples in ``../shared/data`` (walkingOptiTrack 160 Hz, duplicate_labels
 100 Hz, dec_real 50 Hz: the longest window in which the most markers are all present),
-and the synthetic YMCA dance (``mocap.synth``, 200 Hz, its noise-free truth plus 1 mm
+the shipped Vicon Nexus treadmill walk (``data/raw``, 100 Hz, complete; its 26 physical
+markers, ``GAIT_MARKERS``) and the synthetic YMCA dance (``mocap.synth``, 200 Hz, its noise-free truth plus 1 mm
 noise). Into each, per gap length (0.1, 0.25, 0.5, 1, 2 s) and trial, two random markers
 lose the same random stretch of frames (an occlusion of two markers at once); a capture
 too short for a length (under 4 gap lengths) sits that length out.
@@ -39,6 +40,7 @@ import argparse
 import json
 import os
 import time
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -59,6 +61,12 @@ MIN_STRETCH_S = 4.0
 MIN_MARKERS = 6
 PCA_VARIANCE = 0.999
 PCA_MAX_COMPONENTS = 20
+#: The shipped Nexus walk's physical markers: its file also holds each Plug-in-Gait marker a
+#: second time under a CAST-style name (LASIS = LASI, LLEK = LKNE, XIPH = STRN, …, within
+#: 0.1 mm) and model-made segment points (PELO, LFEA, …, exactly rigid), which would fill a
+#: cut marker from its own copy.
+GAIT_MARKERS = ("C7", "T10", "CLAV", "STRN", *(f"{S}{m}" for S in "RL" for m in (
+    "ASI", "PSI", "THI", "KNE", "TIB", "ANK", "HEE", "TOE", "MEK", "MM", "MT5")))
 
 
 # ----------------------------------------------------------------------------- captures
@@ -91,6 +99,11 @@ def captures(seed: int) -> dict[str, MarkerTable]:
         path = DATA / f"{stem}.c3d"
         if path.exists():
             out[stem] = complete_stretch(read_recording(path))
+    gait = REPO / "data" / "raw" / "nexus_treadmill_gait.c3d"
+    if gait.exists():
+        table = read_recording(gait)
+        cols = [table.index(m) for m in GAIT_MARKERS]
+        out["nexus_treadmill_gait"] = MarkerTable(table.positions[:, cols].copy(), list(GAIT_MARKERS), table.frequency)
     _, truth = synthesize_ymca(seed=seed)
     names = [c[:-2] for c in truth.columns if c.endswith(" X")]
     pos = np.stack([truth[[f"{n} X", f"{n} Y", f"{n} Z"]].to_numpy() for n in names], axis=1)
@@ -212,10 +225,10 @@ def main() -> None:
     args = ap.parse_args()
     trials = 3 if args.quick else args.trials
     t0 = time.perf_counter()
-    rng = np.random.default_rng(args.seed)
     per_capture: dict[str, dict[float, dict[str, float]]] = {}
     print(f"{'capture':<24}{'Hz':>5}{'mk':>4}{'s':>6}{'gap s':>7}" + "".join(f"{k:>9}" for k in METHODS) + f"{'ratio':>8}")
     for name, full in captures(args.seed).items():
+        rng = np.random.default_rng([args.seed, zlib.crc32(name.encode())])  # its own cuts, whatever else is measured
         per_capture[name] = {}
         for length_s in LENGTHS_S:
             length = max(1, int(round(length_s * full.frequency)))
