@@ -357,6 +357,14 @@ def release_after(a: np.ndarray, used_bytes: int) -> bool:
 
 
 # -- known marker sets: stick-figure edges for drawing ------------------------------------
+#: Plug-in-Gait's pelvis and legs, shared by its full-body and lower-body sets
+_PIG_PELVIS = [("RASI", "LASI"), ("LASI", "LPSI"), ("LPSI", "RPSI"), ("RPSI", "RASI")]
+_PIG_LEGS = [
+    ("RASI", "RTHI"), ("RTHI", "RKNE"), ("RKNE", "RTIB"), ("RTIB", "RANK"), ("RANK", "RHEE"),
+    ("RANK", "RTOE"), ("RHEE", "RTOE"),
+    ("LASI", "LTHI"), ("LTHI", "LKNE"), ("LKNE", "LTIB"), ("LTIB", "LANK"), ("LANK", "LHEE"),
+    ("LANK", "LTOE"), ("LHEE", "LTOE"),
+]
 SKELETONS: dict[str, list[tuple[str, str]]] = {
     # the 14-marker Pro Reflex set of the thesis (and of `dance synth ymca`)
     "proreflex14": [
@@ -377,21 +385,11 @@ SKELETONS: dict[str, list[tuple[str, str]]] = {
         ("RWRA", "RFIN"), ("RWRB", "RFIN"),
         ("LSHO", "LUPA"), ("LUPA", "LELB"), ("LELB", "LFRM"), ("LFRM", "LWRA"), ("LWRA", "LWRB"),
         ("LWRA", "LFIN"), ("LWRB", "LFIN"),
-        ("RASI", "LASI"), ("LASI", "LPSI"), ("LPSI", "RPSI"), ("RPSI", "RASI"),
-        ("RASI", "RTHI"), ("RTHI", "RKNE"), ("RKNE", "RTIB"), ("RTIB", "RANK"), ("RANK", "RHEE"),
-        ("RANK", "RTOE"), ("RHEE", "RTOE"),
-        ("LASI", "LTHI"), ("LTHI", "LKNE"), ("LKNE", "LTIB"), ("LTIB", "LANK"), ("LANK", "LHEE"),
-        ("LANK", "LTOE"), ("LHEE", "LTOE"),
+        *_PIG_PELVIS, *_PIG_LEGS,
         ("STRN", "RASI"), ("STRN", "LASI"), ("T10", "RPSI"), ("T10", "LPSI"),
     ],
     # its lower body (the clinical gait set), either pelvis: RPSI/LPSI or one SACR
-    "plugin-gait-lower": [
-        ("RASI", "LASI"), ("LASI", "LPSI"), ("LPSI", "RPSI"), ("RPSI", "RASI"), ("RASI", "SACR"), ("LASI", "SACR"),
-        ("RASI", "RTHI"), ("RTHI", "RKNE"), ("RKNE", "RTIB"), ("RTIB", "RANK"), ("RANK", "RHEE"),
-        ("RANK", "RTOE"), ("RHEE", "RTOE"),
-        ("LASI", "LTHI"), ("LTHI", "LKNE"), ("LKNE", "LTIB"), ("LTIB", "LANK"), ("LANK", "LHEE"),
-        ("LANK", "LTOE"), ("LHEE", "LTOE"),
-    ],
+    "plugin-gait-lower": [*_PIG_PELVIS, ("RASI", "SACR"), ("LASI", "SACR"), *_PIG_LEGS],
 }
 
 

@@ -18,6 +18,8 @@ from mocap.ingest import ingest
 from sim.joints import joint
 
 RAW_YMCA = Path(__file__).resolve().parents[1] / "data" / "raw" / "ymca.tsv"
+#: the shipped real Vicon Nexus treadmill walk (data/raw/README.md): the tests that use it never skip
+NEXUS_GAIT = RAW_YMCA.parent / "nexus_treadmill_gait.c3d"
 
 
 def sigmoid(z):

@@ -15,6 +15,7 @@ from pathlib import Path
 import c3d
 import numpy as np
 import pytest
+from _helpers import NEXUS_GAIT
 
 from dance.core.errors import InputError
 from mocap.formats import read_c3d, read_recording
@@ -84,9 +85,6 @@ def test_real_samples_read_like_ezc3d(shared_data, ezc3d, name):
     storage_rtol = 0.0 if table.meta["storage"] == "float" else 1e-6  # int * scale: float32 or float64 products
     assert_reads_like(table, labels, points, rtol=storage_rtol)
     assert table.meta["zero_samples"] == 0
-
-
-NEXUS_GAIT = Path(__file__).resolve().parents[1] / "data" / "raw" / "nexus_treadmill_gait.c3d"  # shipped
 
 
 def test_vicon_nexus_gait_capture_reads_like_ezc3d_with_its_model_outputs_kept_out(ezc3d):

@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
-from _helpers import RAW_YMCA
+from _helpers import NEXUS_GAIT, RAW_YMCA
 from click.testing import CliRunner
 
 from dance.cli import main
@@ -143,7 +143,7 @@ def test_gait_experiment_from_the_shipped_nexus_walk(tmp_path, monkeypatch):
     missing = runner.invoke(main, ["train", "gait", "--epochs", "2"])
     assert missing.exit_code == 2 and missing.output.rstrip().endswith(
         "make it with `dance ingest data/raw/nexus_treadmill_gait.c3d --name gait` then `dance angles gait`")
-    for args in (["ingest", str(REPO / "data/raw/nexus_treadmill_gait.c3d"), "--name", "gait", "--no-rrd"],
+    for args in (["ingest", str(NEXUS_GAIT), "--name", "gait", "--no-rrd"],
                  ["angles", "gait", "--no-rrd"],
                  ["train", "gait", "--epochs", "3", "--out", "run", "--no-rrd"]):
         out = runner.invoke(main, args)

@@ -14,10 +14,10 @@ of skin markers; the real captures below check that.
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
+from _helpers import NEXUS_GAIT
 from _helpers import joint_chain as _chain
 from _helpers import rotations_about as _rot
 
@@ -333,9 +333,6 @@ def test_qualisys_french_upper_body_capture_fits_plugin_gait_upper_through_alias
     table = read_c3d(shared_data / "duplicate_labels.c3d")  # repeated labels merged by the reader
     got = _check_plausible(table, "plugin-gait-upper")
     assert all(len(v) > 50 for j, v in got.items() if not j.endswith("_z")), {j: len(v) for j, v in got.items()}
-
-
-NEXUS_GAIT = Path(__file__).resolve().parents[1] / "data" / "raw" / "nexus_treadmill_gait.c3d"  # data/raw/README.md
 
 
 def test_vicon_gait_capture_gets_plugin_gait_lower_and_follows_vicons_own_model():
