@@ -169,6 +169,18 @@ servo's inverse is mostly that diagonal — the command for joint j is about the
 of joint j — and without it a module of a few hidden units must carry it through units that
 every joint shares: at a join that asks 10 × M of one joint, that joint's input saturates them
 and the other joints' commands collapse (docs/results.md, "Where the modules lose a join").
+With ``skip_sharing = "shared"`` the modules share one set of direct weights s_j,
+y^i_j = σ(net^i_j + s_j (v'_j − 1/2)), which every module's learning moves by its own λ̃^i (the sum
+over i of the rule above): the servo they stand for is the plant's, the same whichever movement
+is performed, so it is learnt from every step instead of each module learning its own from its
+1/n share of them, and the hidden units keep what is particular to each movement. ``"both"``
+adds each module's own set to the shared one, y^i_j = σ(net^i_j + (s_j + s^i_j)(v'_j − 1/2)), so
+a module can still differ in its gain; ``"own"`` (the default) is each module's own set alone.
+With a fade τ_s (``skip_shared_epochs`` > 0) the shared set learns at δ e^(−e/τ_s) over the epochs e
+learnt, so the modules first learn one servo together and then each refines its own on top of it
+(as the ownership prior's onset first lets them learn every movement together). Measured, not
+shipped: sharing closes the modules' gap to one network in tracking; without the fade it costs
+the recognition of YMCA (docs/results.md, "One servo for every module").
 
 Memory (``memory``, the ``NETWORK_KINDS`` that keep one; all three by default, as in the
 thesis): a network kind not listed is a plain feedforward network, h_t = f(W_in x_t + b_h).
@@ -267,6 +279,8 @@ LEARNING_MODES = ("online", "batch")
 RP_INPUTS = ("context", "context+state")
 #: what the inverse models are given beside x_t: the target x'_t (the thesis) or the change to it
 INVERSE_INPUTS = ("target", "change")
+#: whose direct weights the inverse models use (``skip_sharing``)
+SKIP_SHARINGS = ("own", "shared", "both")
 
 # what the responsibility predictor is trained towards (see the module docstring)
 RPT_LEARNING, RPT_POSTERIOR, RPT_LIKELIHOOD = 0, 1, 2
@@ -307,7 +321,8 @@ IP_OWNERSHIP = 15  # offset in w of the ownership means F (C × n) and step coun
 IP_INV_INPUT = 16
 IP_SKIP = 17
 IP_GROUPS = 18  # G: the joint groups with their own responsibilities (≤ 1: one λ for the body)
-N_IP = 19  # then ip[N_IP + j] = the group of joint j, one entry per joint
+IP_SKIP_SHARED = 19  # where the direct weights every module shares start (``skip_sharing``), or −1
+N_IP = 20  # then ip[N_IP + j] = the group of joint j, one entry per joint
 # float parameters of the kernel (fp[...])
 FP_K, FP_M, FP_SIGMA, FP_P, FP_RATE_FWD, FP_RATE_INV, FP_RATE_RP = 0, 1, 2, 3, 4, 5, 6
 FP_BALANCE, FP_USAGE_RATE, FP_SIGMA_START, FP_SIGMA_EPOCHS, FP_SWITCH = 7, 8, 9, 10, 11
@@ -316,7 +331,8 @@ FP_OWNERSHIP = 14
 FP_DT = 15
 FP_HEADROOM = 16
 FP_OWNERSHIP_ONSET = 17
-N_FP = 18
+FP_SKIP_SHARED_EPOCHS = 18
+N_FP = 19
 
 #: action-generation modes of the architecture itself (``Imitator.imitate``): name →
 #: (feedback controller on, predictors given the context)
@@ -393,6 +409,8 @@ class ArchitectureSpec:
     feedback_gain: float = 2.0  # K, 1/s
     output_gain: float = 2.0  # M, rad/s
     inverse_skip: bool = False  # the inverse models' direct weights v'_j → y_j (module docstring)
+    skip_sharing: str = "own"  # the direct weights: each module its own, one set "shared", or "both" (docstring)
+    skip_shared_epochs: float = 0.0  # τ_s: the shared set learns at δ e^(−e/τ_s) (0: throughout)
     output_headroom: float = 1.0  # H: the inverse outputs span ±H·M, each module's command clipped to ±M
     feedback_gain_end: float | None = None  # K_end of the feedback fade (None: no fade)
     feedback_epochs: float = 1000.0  # τ_K of the fade, in epochs
@@ -456,12 +474,22 @@ class ArchitectureSpec:
     @property
     def n_skip(self) -> int:
         """The inverse models' direct weights v'_j → y_j (``inverse_skip``), after the networks."""
-        return self.n_modules * self.n_joints if self.inverse_skip else 0
+        if not self.inverse_skip:
+            return 0
+        own = self.n_modules * self.n_joints if self.skip_sharing in ("own", "both") else 0
+        return own + (self.n_joints if self.skip_sharing in ("shared", "both") else 0)
+
+    @property
+    def shared_skip_offset(self) -> int:
+        """Where the direct weights every module shares start (the last J), −1 without them."""
+        return self.n_net_params - self.n_joints if self.inverse_skip and self.skip_sharing != "own" else -1
 
     @property
     def skip_offset(self) -> int:
-        """Where the direct weights start in the weight vector (module i's J at + i·J); −1 without them."""
-        return self.n_net_params - self.n_skip if self.n_skip else -1
+        """Where each module's own direct weights start (module i's J at + i·J); −1 without them."""
+        if not self.inverse_skip or self.skip_sharing == "shared":
+            return -1
+        return self.n_net_params - self.n_skip
 
     @property
     def n_state(self) -> int:
@@ -469,7 +497,7 @@ class ArchitectureSpec:
         ownership prior its means F (C × n, context-major) and step counts N (C); or none."""
         s = self.scheme
         base = (s.conscience or s.anneal or self.feedback_gain_end is not None or self.ownership > 0
-                or self.has_noise)  # the noise needs the epoch count
+                or self.has_noise or self.skip_shared_epochs > 0)  # the noise and the fades need the epoch count
         return (1 + self.n_modules if base else 0) + self.n_ownership + (self.n_joints if self.adaptive_noise else 0)
 
     @property
@@ -524,7 +552,7 @@ class ArchitectureSpec:
         rng = np.random.default_rng(seed)
         w = rng.normal(0.0, self.init_std, size=self.n_net_params)
         if self.n_skip:
-            w[self.skip_offset:] = 0.0
+            w[self.n_net_params - self.n_skip:] = 0.0  # the direct weights start at 0
         if self.n_state:
             w = np.concatenate([w, [0.0], np.full(self.n_modules, 1.0 / self.n_modules), np.zeros(self.n_ownership),
                                 np.zeros(self.n_joints if self.adaptive_noise else 0)])
@@ -550,6 +578,8 @@ class ArchitectureSpec:
             raise ValueError(f"unknown inverse input {self.inverse_input!r}; one of {', '.join(INVERSE_INPUTS)}")
         if self.inverse_skip and self.inverse_input != "change":
             raise ValueError("inverse_skip needs the change input")
+        if self.skip_sharing not in SKIP_SHARINGS:
+            raise ValueError(f"unknown skip sharing {self.skip_sharing!r}; one of {', '.join(SKIP_SHARINGS)}")
         groups = self.joint_groups or (0,) * self.n_joints
         if len(groups) != self.n_joints or sorted(set(groups)) != list(range(self.n_groups)):
             raise ValueError(f"joint_groups must give each of the {self.n_joints} joints a group 0 … G − 1, "
@@ -575,6 +605,7 @@ class ArchitectureSpec:
             ip[IP_MEMORY + kind] = int(name in self.memory)
         ip[IP_INV_INPUT] = INVERSE_INPUTS.index(self.inverse_input)
         ip[IP_SKIP] = self.skip_offset
+        ip[IP_SKIP_SHARED] = self.shared_skip_offset
         return ip
 
     def fparams(self) -> np.ndarray:
@@ -602,6 +633,7 @@ class ArchitectureSpec:
         fp[FP_K_EPOCHS] = self.feedback_epochs
         fp[FP_OWNERSHIP] = self.ownership
         fp[FP_OWNERSHIP_ONSET] = self.ownership_onset
+        fp[FP_SKIP_SHARED_EPOCHS] = self.skip_shared_epochs
         fp[FP_DT] = self.control_dt
         fp[FP_HEADROOM] = self.output_headroom
         return fp
@@ -899,8 +931,12 @@ def _learn(w, g, nets, ip, fp, t, targets_rad, log, err, d_h, d_prev, lik, pair,
         _backprop(w, g, nets, 3 * i + INV, t, depth, ip[IP_MEMORY + INV], log, err, fp[FP_RATE_INV] * gate,
                   d_h, d_prev, pair)
         if ip[IP_SKIP] >= 0:
-            direct_backward(g, ip[IP_SKIP] + i * nj, log.inputs[3 * i + INV, t], nj, log.outputs[3 * i + INV, t], err,
-                            fp[FP_RATE_INV] * gate, nj)
+            direct_backward(g, ip[IP_SKIP] + i * nj, log.inputs[3 * i + INV, t], nj, log.outputs[3 * i + INV, t],
+                            err, fp[FP_RATE_INV] * gate, nj)
+        if ip[IP_SKIP_SHARED] >= 0:  # the shared set, its rate faded by e^(−e/τ_s) (τ_s > 0), e = epochs learnt
+            fade = math.exp(-w[ip[IP_STATE]] / fp[FP_SKIP_SHARED_EPOCHS]) if fp[FP_SKIP_SHARED_EPOCHS] > 0.0 else 1.0
+            direct_backward(g, ip[IP_SKIP_SHARED], log.inputs[3 * i + INV, t], nj, log.outputs[3 * i + INV, t],
+                            err, fp[FP_RATE_INV] * gate * fade, nj)
         # responsibility predictor, not multiplied by λ again: thesis λ̃^i − p^i;
         # posterior λ^i − p^i; likelihood l^i/Σl − p^i
         if rp_target == RPT_POSTERIOR:
@@ -1046,8 +1082,11 @@ def _predict(w, nets, ip, fp, t, targets, targets_rad, context, prior, log, h_tm
         else:
             log.inputs[k, t, nj : 2 * nj] = targets[t]
         _activate(w, nets, k, t, ip[IP_MEMORY + INV], log, h_tmp, y_tmp)
-        if ip[IP_SKIP] >= 0:  # y_j = σ(net_j + s_j (v'_j − 1/2))
-            add_direct(w, ip[IP_SKIP] + i * nj, log.inputs[k, t], nj, y_tmp, nj)
+        if ip[IP_SKIP] >= 0 or ip[IP_SKIP_SHARED] >= 0:  # y_j = σ(net_j + s_j (v'_j − 1/2))
+            if ip[IP_SKIP] >= 0:
+                add_direct(w, ip[IP_SKIP] + i * nj, log.inputs[k, t], nj, y_tmp, nj)
+            if ip[IP_SKIP_SHARED] >= 0:
+                add_direct(w, ip[IP_SKIP_SHARED], log.inputs[k, t], nj, y_tmp, nj)
             for j in range(nj):
                 log.outputs[k, t, j] = y_tmp[j]
         for j in range(nj):  # ±H·M, clipped to the command range ±M (H = 1: the thesis' M(2y − 1))
@@ -1521,10 +1560,11 @@ class Imitator:
         return module_evidence(self.weights, self._nets, self.spec.output_gain, demo, self._plant.span,
                                self.robot.control_dt, *self._evidence_options())
 
-    def _evidence_options(self) -> tuple[tuple[bool, bool], bool, float, int]:
-        """``module_evidence``'s memory, change, headroom and skip for this architecture."""
+    def _evidence_options(self) -> tuple[tuple[bool, bool], bool, float, int, int]:
+        """``module_evidence``'s memory, change, headroom and direct weights for this architecture."""
         memory = (NETWORK_KINDS[FWD] in self.spec.memory, NETWORK_KINDS[INV] in self.spec.memory)
-        return memory, self.spec.inverse_input == "change", self.spec.output_headroom, self.spec.skip_offset
+        return (memory, self.spec.inverse_input == "change", self.spec.output_headroom, self.spec.skip_offset,
+                self.spec.shared_skip_offset)
 
     def demonstration_motion(self, targets: Targets | None = None) -> np.ndarray:
         """(T,) the demonstrator's motion |d_t+1 − d_t| in the scaled postures (``recognition.demonstration_motion``)."""

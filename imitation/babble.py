@@ -103,7 +103,7 @@ def babble_movements(robot, initial: np.ndarray, lower: np.ndarray, upper: np.nd
 
 
 @numba.njit(cache=True)
-def _learn(w, off, n_in, n_hid, n_out, inputs, targets, rate, epochs, memory, skip):
+def _learn(w, off, n_in, n_hid, n_out, inputs, targets, rate, epochs, memory, skip, shared):
     """Online steps of (5.6), one step back, for one Elman network on sequences (``networks``'
     forward and backward passes); the RMS output error before the first pass and after the last."""
     steps = inputs.shape[1]
@@ -122,6 +122,8 @@ def _learn(w, off, n_in, n_hid, n_out, inputs, targets, rate, epochs, memory, sk
                 elman_forward(w, off, n_in, n_hid, n_out, inputs[s, t], hs[t] if memory else hs[0], hs[t + 1], y)
                 if skip >= 0:  # the inverse models' direct weights (architecture ``inverse_skip``)
                     add_direct(w, skip, inputs[s, t], n_out, y, n_out)
+                if shared >= 0:  # and those every module shares (``skip_sharing``)
+                    add_direct(w, shared, inputs[s, t], n_out, y, n_out)
                 for o in range(n_out):
                     err[o] = targets[s, t, o] - y[o]
                     total += err[o] * err[o]
@@ -138,6 +140,8 @@ def _learn(w, off, n_in, n_hid, n_out, inputs, targets, rate, epochs, memory, sk
                     g[i] = 0.0
                 if skip >= 0:
                     direct_backward(w, skip, inputs[s, t], n_out, y, err, rate, n_out)
+                if shared >= 0:
+                    direct_backward(w, shared, inputs[s, t], n_out, y, err, rate, n_out)
         errors[e] = math.sqrt(total / max(inputs.shape[0] * steps * n_out, 1))
     return errors[0], errors[epochs]
 
@@ -199,8 +203,9 @@ def babble(imitator: Imitator, epochs: int, sequences: int, seed: int) -> Babble
     before, after = [], []
     for i in range(spec.n_modules):
         off, n_in, n_hid, n_out = (int(v) for v in nets[3 * i + INV])
-        skip = spec.skip_offset + i * spec.n_joints if spec.n_skip else -1
-        b, a = _learn(imitator.weights, off, n_in, n_hid, n_out, inputs, wanted, spec.rate_inverse, epochs, memory, skip)
+        skip = spec.skip_offset + i * spec.n_joints if spec.skip_offset >= 0 else -1
+        b, a = _learn(imitator.weights, off, n_in, n_hid, n_out, inputs, wanted, spec.rate_inverse, epochs, memory, skip,
+                      spec.shared_skip_offset)
         before.append(float(b))
         after.append(float(a))
     robot.reset(targets.initial)

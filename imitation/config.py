@@ -41,6 +41,7 @@ from .architecture import (
     LEARNING_MODES,
     NETWORK_KINDS,
     RP_INPUTS,
+    SKIP_SHARINGS,
     VARIANTS,
     ArchitectureSpec,
 )
@@ -318,6 +319,13 @@ class ArchitectureSection:
     # a direct weight from each joint's change input to its inverse output, beside the hidden
     # units (imitation/architecture.py, "Direct weights"); false: the thesis' networks
     inverse_skip: bool = False
+    # whose direct weights: "own" (each module its own set), "shared" (one set every module uses
+    # and learns from its own steps, as the servo they stand for is the plant's, the same in every
+    # movement), or "both" (the shared set plus each module's own)
+    skip_sharing: str = field(default="own", metadata=meta(choices=SKIP_SHARINGS))
+    # τ_s (epochs): the shared direct weights learn at δ e^(−e/τ_s), so the modules learn one servo
+    # together first and then each refines its own ("both"); 0: the shared set learns throughout
+    skip_shared_epochs: float = field(default=0.0, metadata=meta(ge=0))
     # K_end (1/s): K applied to the robot fades from feedback_gain to this (None: no fade); the
     # inverse models' error keeps feedback_gain (imitation/architecture.py, "Feedback fade")
     feedback_gain_end: float | None = field(default=None, metadata=meta(ge=0))
@@ -603,6 +611,11 @@ def _check_nets(a: ArchitectureSection, joints: int, fail) -> None:
             n_in, n_out = (None, 1) if key == "rp_net" else (2 * joints, joints)
             if shape.n_out != n_out or (n_in is not None and shape.n_in != n_in):
                 fail(f"architecture.{key}", _size_message(value, key, joints, shape.n_in))
+    if a.skip_shared_epochs > 0 and a.skip_sharing == "own":
+        fail("architecture.skip_shared_epochs", 'needs skip_sharing = "shared" or "both": it fades the shared direct '
+                                                "weights' learning")
+    if a.skip_sharing != "own" and not a.inverse_skip:
+        fail("architecture.skip_sharing", "needs inverse_skip = true: it shares the inverse models' direct weights")
     if a.inverse_skip and a.inverse_input == "target":
         fail("architecture.inverse_skip", 'needs inverse_input = "change": the direct weights carry the speed asked '
                                           "of each joint, which the target posture is not")
@@ -771,6 +784,8 @@ def architecture_spec(config: ExperimentConfig, targets: Targets) -> Architectur
         output_gain=a.output_gain,
         output_headroom=a.output_headroom,
         inverse_skip=a.inverse_skip,
+        skip_sharing=a.skip_sharing,
+        skip_shared_epochs=a.skip_shared_epochs,
         sigma=a.sigma,
         error_proportion=a.error_proportion,
         rate_forward=a.learning_rate_forward,

@@ -139,7 +139,7 @@ def _cosine(dot, sq_a, sq_b):
 
 @numba.njit(cache=True)
 def _evidence(w, nets, memory, output_gain, demo, span, dt, fwd_sq, inv_sq, fwd_cos, inv_cos, change, headroom, skip,
-              group):
+              group, shared):
     """Every module's squared errors and cosines at every step (module docstring), (T, n, G):
     summed over the joints of each group g (joint j in ``group[j]``; the networks see every
     joint, so one pass serves every group)."""
@@ -166,6 +166,8 @@ def _evidence(w, nets, memory, output_gain, demo, span, dt, fwd_sq, inv_sq, fwd_
             elman_forward(w, nets[ki, 0], nets[ki, 1], nets[ki, 2], nets[ki, 3], x, hi, hi_new, y)
             if skip >= 0:  # the direct weights v'_j → y_j (architecture ``inverse_skip``)
                 add_direct(w, skip + i * nj, x, nj, y, nj)
+            if shared >= 0:  # and those every module shares (``skip_sharing``)
+                add_direct(w, shared, x, nj, y, nj)
             s_u[:], uv[:], uu[:], vv[:] = 0.0, 0.0, 0.0, 0.0
             for j in range(nj):
                 g = group[j]
@@ -214,7 +216,8 @@ def _weigh_by_direction(sq: np.ndarray, cos: np.ndarray, winner: np.ndarray) -> 
 
 def module_evidence(weights: np.ndarray, nets: np.ndarray, output_gain: float, demo: np.ndarray,
                     span: np.ndarray, dt: float, memory: tuple[bool, bool] = (True, True),
-                    change: bool = False, headroom: float = 1.0, skip: int = -1) -> tuple[np.ndarray, np.ndarray]:
+                    change: bool = False, headroom: float = 1.0, skip: int = -1,
+                    shared_skip: int = -1) -> tuple[np.ndarray, np.ndarray]:
     """Every module's forward and inverse errors along a demonstration.
 
     Parameters
@@ -242,6 +245,8 @@ def module_evidence(weights: np.ndarray, nets: np.ndarray, output_gain: float, d
     skip
         Where the inverse models' direct weights start in ``weights`` (``inverse_skip``;
         module i's J weights at ``skip + i·J``), −1 without them.
+    shared_skip
+        Where the direct weights every module shares start (``skip_sharing``), −1 without them.
 
     Returns
     -------
@@ -250,18 +255,18 @@ def module_evidence(weights: np.ndarray, nets: np.ndarray, output_gain: float, d
         weighted by its direction.
     """
     return group_evidence(weights, nets, output_gain, demo, span, dt, np.zeros(demo.shape[1], dtype=np.int64),
-                          memory, change, headroom, skip)[0]
+                          memory, change, headroom, skip, shared_skip)[0]
 
 
 def group_evidence(weights: np.ndarray, nets: np.ndarray, output_gain: float, demo: np.ndarray,
                    span: np.ndarray, dt: float, groups: np.ndarray, memory: tuple[bool, bool] = (True, True),
                    change: bool = False, headroom: float = 1.0,
-                   skip: int = -1) -> list[tuple[np.ndarray, np.ndarray]]:
+                   skip: int = -1, shared_skip: int = -1) -> list[tuple[np.ndarray, np.ndarray]]:
     """``module_evidence`` of every joint group, each over its own joints, from one pass of the networks.
 
     Parameters
     ----------
-    weights, nets, output_gain, demo, span, dt, memory, change, headroom, skip
+    weights, nets, output_gain, demo, span, dt, memory, change, headroom, skip, shared_skip
         As ``module_evidence``.
     groups
         (J,) the group 0 … G − 1 of each joint (responsibilities per joint group).
@@ -279,7 +284,8 @@ def group_evidence(weights: np.ndarray, nets: np.ndarray, output_gain: float, de
     _evidence(np.ascontiguousarray(weights, dtype=np.float64), nets, np.array(memory, dtype=np.bool_),
               float(output_gain), np.ascontiguousarray(demo, dtype=np.float64),
               np.ascontiguousarray(span, dtype=np.float64), float(dt), fwd_sq, inv_sq, fwd_cos, inv_cos,
-              change, float(headroom), int(skip), groups)
+              change, float(headroom), int(skip), groups,
+              int(shared_skip))
     out = []
     for g in range(ng):
         f, u = fwd_sq[:, :, g], inv_sq[:, :, g]

@@ -11,7 +11,7 @@ from _helpers import two_joint_targets
 from dance.core.errors import InputError
 from imitation.architecture import INV, ArchitectureSpec, Imitator
 from imitation.config import architecture_spec, load_config, resolve
-from imitation.networks import NetShape, elman_forward
+from imitation.networks import NetShape, elman_forward, n_params
 from imitation.recognition import _evidence
 from imitation.targets import Targets, load_targets
 from sim.robot import Robot
@@ -59,7 +59,7 @@ def test_recognition_gives_the_inverse_models_the_same_input():
     for change in (True, False):
         sq = [np.zeros((STEPS, 2, 1)) for _ in range(4)]  # one group of both joints
         _evidence(imitator.weights, nets, np.array([True, True]), spec.output_gain, demo, span, DT, *sq, change, 1.0, -1,
-                  np.zeros(2, dtype=np.int64))
+                  np.zeros(2, dtype=np.int64), -1)
         results.append(sq[1])  # the inverse models' squared errors
         # step 0 of module 0 by hand (memories start cleared)
         second = ((demo[1] - demo[0]) * span / DT / spec.output_gain + 1) / 2 if change else demo[1]
@@ -97,7 +97,7 @@ def test_recognition_uses_the_inverse_models_direct_weights():
     sq = {s: [np.zeros((STEPS, spec.n_modules, 1)) for _ in range(4)] for s in (skip, -1)}  # one group
     for s, out in sq.items():
         _evidence(imitator.weights, nets, np.array([True, True]), spec.output_gain, demo, span, DT, *out, True, 1.0, s,
-                  np.zeros(demo.shape[1], dtype=np.int64))
+                  np.zeros(demo.shape[1], dtype=np.int64), -1)
     off, n_in, n_hid, n_out = nets[INV]
     second = ((demo[1] - demo[0]) * span / DT / spec.output_gain + 1) / 2
     x, h, y = np.concatenate([demo[0], second]), np.empty(n_hid), np.empty(n_out)
@@ -106,3 +106,77 @@ def test_recognition_uses_the_inverse_models_direct_weights():
     v = (demo[1] - demo[0]) * span / DT
     assert sq[skip][1][0, 0] == pytest.approx(np.sum((spec.output_gain * (2 * y - 1) - v) ** 2))
     assert not np.allclose(sq[skip][1], sq[-1][1])
+
+
+def test_shared_direct_weights_are_one_set_that_every_module_uses_and_learns():
+    """``skip_sharing``: "shared" is J direct weights, the same s_j in every module's command and in
+    recognition, moved by every module's learning; "both" adds them to each module's own; with one module
+    "shared" is the per-module layout bit for bit."""
+    targets, spec = _problem()
+    spec = replace(spec, inverse_skip=True)
+    shared, both = replace(spec, skip_sharing="shared"), replace(spec, skip_sharing="both")
+    assert (spec.n_skip, shared.n_skip, both.n_skip) == (4, 2, 6)
+    assert (shared.skip_offset, shared.shared_skip_offset) == (-1, shared.n_net_params - 2)
+    assert (both.skip_offset, both.shared_skip_offset) == (both.n_net_params - 6, both.n_net_params - 2)
+    robot = Robot(targets.joints)
+    for kind in (shared, both):
+        imitator = Imitator(kind, robot, targets, kind.init_weights(5))
+        nets = kind.net_table()
+        # module 1's inverse network made module 0's: with one shared s both propose the same command
+        (off0, n_in, n_hid, n_out), (off1, *_) = nets[INV], nets[3 + INV]
+        size = n_params(NetShape(n_in, n_hid, n_out))
+        imitator.weights[off1:off1 + size] = imitator.weights[off0:off0 + size]
+        imitator.weights[kind.shared_skip_offset:kind.n_net_params] = (1.5, -0.7)
+        log = imitator.epoch(learn=False)
+        np.testing.assert_array_equal(log.u_mod[:, 0], log.u_mod[:, 1])
+        _, inv = imitator.demonstration_evidence()
+        np.testing.assert_allclose(inv[:, 0], inv[:, 1])
+        if kind is both:  # each module's own weights on top of the shared ones part them again
+            imitator.weights[kind.skip_offset:kind.skip_offset + 2] = (0.8, 0.8)
+            log = imitator.epoch(learn=False)
+            assert not np.allclose(log.u_mod[:, 0], log.u_mod[:, 1])
+        # learning moves the shared weights from 0
+        fresh = Imitator(kind, robot, targets, kind.init_weights(5))
+        fresh.epoch(learn=True)
+        assert np.all(fresh.weights[kind.shared_skip_offset:kind.n_net_params] != 0.0)
+    # one module: the same layout and the same learning as its own direct weights
+    one, one_shared = replace(spec, n_modules=1), replace(spec, n_modules=1, skip_sharing="shared")
+    a = Imitator(one, robot, targets, one.init_weights(2))
+    b = Imitator(one_shared, robot, targets, one_shared.init_weights(2))
+    for _ in range(2):
+        a.epoch(learn=True)
+        b.epoch(learn=True)
+    np.testing.assert_array_equal(a.weights, b.weights)
+    with pytest.raises(ValueError, match="unknown skip sharing"):
+        replace(spec, skip_sharing="all").iparams()
+    with pytest.raises(InputError, match="architecture.skip_sharing"):
+        load_config("ks", ["architecture.inverse_skip=false", "architecture.skip_sharing=shared"])
+    with pytest.raises(InputError, match="architecture.skip_sharing"):
+        load_config("ks", ["architecture.skip_sharing=everyone"])
+
+
+def test_the_shared_direct_weights_fade_out_of_learning():
+    """``skip_shared_epochs`` τ_s: the shared set learns at δ e^(−e/τ_s) — as without the fade in the
+    first epoch, not at all long after it — while each module's own set keeps learning."""
+    targets, spec = _problem()
+    both = replace(spec, inverse_skip=True, skip_sharing="both", variant="anneal")
+    faded = replace(both, skip_shared_epochs=10.0)
+    robot = Robot(targets.joints)
+    shared = slice(both.shared_skip_offset, both.n_net_params)
+    own = slice(both.skip_offset, both.shared_skip_offset)
+    a, b = Imitator(both, robot, targets, both.init_weights(4)), Imitator(faded, robot, targets, faded.init_weights(4))
+    a.epoch(learn=True)
+    b.epoch(learn=True)
+    np.testing.assert_array_equal(a.weights, b.weights)  # e = 0: e^0 = 1
+    state = faded.n_net_params  # the epoch count e
+    late = Imitator(faded, robot, targets, faded.init_weights(4))
+    late.weights[state] = 1000.0
+    before = late.weights.copy()
+    late.epoch(learn=True)
+    np.testing.assert_allclose(late.weights[shared], before[shared], atol=1e-12)
+    assert not np.allclose(late.weights[own], before[own])
+    with pytest.raises(InputError, match="architecture.skip_shared_epochs"):
+        load_config("ks", ["architecture.skip_shared_epochs=1000"])
+    config = load_config("ks", ["architecture.skip_sharing=both", "architecture.skip_shared_epochs=1000"])
+    t = load_targets(config)
+    assert architecture_spec(resolve(config, t), t).skip_shared_epochs == 1000.0
