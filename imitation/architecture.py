@@ -179,8 +179,9 @@ a module can still differ in its gain; ``"own"`` (the default) is each module's 
 With a fade τ_s (``skip_shared_epochs`` > 0) the shared set learns at δ e^(−e/τ_s) over the epochs e
 learnt, so the modules first learn one servo together and then each refines its own on top of it
 (as the ownership prior's onset first lets them learn every movement together). Measured, not
-shipped: sharing closes the modules' gap to one network in tracking; without the fade it costs
-the recognition of YMCA (docs/results.md, "One servo for every module").
+shipped: sharing closes the modules' gap to one network in tracking; it costs recognition without
+the label — YMCA's own without the fade, new performances of YMCA with it, as the modules' servos
+differ less (docs/results.md, "One servo for every module").
 
 Memory (``memory``, the ``NETWORK_KINDS`` that keep one; all three by default, as in the
 thesis): a network kind not listed is a plain feedforward network, h_t = f(W_in x_t + b_h).
