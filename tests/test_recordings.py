@@ -3,6 +3,7 @@ the training recording streamed live over gRPC to a real Rerun server (``rerun -
 
 from __future__ import annotations
 
+import os
 import signal
 import socket
 import subprocess
@@ -95,8 +96,10 @@ def test_training_streams_live_to_a_grpc_server(tmp_path, run_dir):
     """`--connect URL`: a real gRPC server (the rerun CLI saving what it receives) gets the
     same entities as recording.rrd, under a recording of its own."""
     port, saved = _free_port(), tmp_path / "live.rrd"
+    # its own process group: `python -m rerun` runs the viewer binary as a child, which a signal to the
+    # wrapper alone would leave running
     server = subprocess.Popen([sys.executable, "-m", "rerun", "--port", str(port), "--save", str(saved)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         time.sleep(1.0)
         config = load_config("ks", epochs=EPOCHS, detail_every=5, rrd=False)
@@ -108,11 +111,11 @@ def test_training_streams_live_to_a_grpc_server(tmp_path, run_dir):
                 break
             size = saved.stat().st_size if saved.exists() else -1
     finally:
-        server.send_signal(signal.SIGINT)
+        os.killpg(server.pid, signal.SIGINT)
         try:
-            server.wait(60)  # the viewer's own shutdown; slow on a loaded machine
+            server.wait(15)  # the viewer's own shutdown; slow on a loaded machine
         except subprocess.TimeoutExpired:
-            server.kill()  # what it received is on disk already (the size stopped growing above)
+            os.killpg(server.pid, signal.SIGKILL)  # what it received is on disk already (its size stopped growing)
             server.wait()
     reader = RrdReader(saved)
     assert [(r.application_id, r.recording_id) for r in reader.recordings()] == [("dance_train", "ks-0-live")]
