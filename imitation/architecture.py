@@ -242,7 +242,7 @@ from numba.extending import intrinsic
 from dance.core.compat_mujoco import data_address, mj_step_address, model_address
 from sim.robot import Robot
 
-from .networks import NetShape, add_direct, direct_backward, elman_backward, elman_forward, n_params
+from .networks import NetShape, add_directs, direct_backward, elman_backward, elman_forward, n_params
 from .recognition import (
     DEFAULT_SETTINGS,
     RecognitionSettings,
@@ -911,6 +911,8 @@ def _learn(w, g, nets, ip, fp, t, targets_rad, log, err, d_h, d_prev, lik, pair,
     lam_l = log.lam_learn[t]
     rp_target = ip[IP_RP_TARGET]
     grouped = ip[IP_GROUPS] > 1
+    # the shared direct weights' rate factor e^(−e/τ_s) (τ_s > 0), e = epochs learnt: once per step, not per module
+    fade = math.exp(-w[ip[IP_STATE]] / fp[FP_SKIP_SHARED_EPOCHS]) if fp[FP_SKIP_SHARED_EPOCHS] > 0.0 else 1.0
     for i in range(n):
         gate = 1.0 if grouped else lam_l[i]  # grouped: per output, in err
         # forward model: error x_{t+1} − x̂_{t+1}^i, gated by λ̃^i
@@ -934,8 +936,7 @@ def _learn(w, g, nets, ip, fp, t, targets_rad, log, err, d_h, d_prev, lik, pair,
         if ip[IP_SKIP] >= 0:
             direct_backward(g, ip[IP_SKIP] + i * nj, log.inputs[3 * i + INV, t], nj, log.outputs[3 * i + INV, t],
                             err, fp[FP_RATE_INV] * gate, nj)
-        if ip[IP_SKIP_SHARED] >= 0:  # the shared set, its rate faded by e^(−e/τ_s) (τ_s > 0), e = epochs learnt
-            fade = math.exp(-w[ip[IP_STATE]] / fp[FP_SKIP_SHARED_EPOCHS]) if fp[FP_SKIP_SHARED_EPOCHS] > 0.0 else 1.0
+        if ip[IP_SKIP_SHARED] >= 0:  # the shared set, its rate faded (above)
             direct_backward(g, ip[IP_SKIP_SHARED], log.inputs[3 * i + INV, t], nj, log.outputs[3 * i + INV, t],
                             err, fp[FP_RATE_INV] * gate * fade, nj)
         # responsibility predictor, not multiplied by λ again: thesis λ̃^i − p^i;
@@ -1084,10 +1085,8 @@ def _predict(w, nets, ip, fp, t, targets, targets_rad, context, prior, log, h_tm
             log.inputs[k, t, nj : 2 * nj] = targets[t]
         _activate(w, nets, k, t, ip[IP_MEMORY + INV], log, h_tmp, y_tmp)
         if ip[IP_SKIP] >= 0 or ip[IP_SKIP_SHARED] >= 0:  # y_j = σ(net_j + s_j (v'_j − 1/2))
-            if ip[IP_SKIP] >= 0:
-                add_direct(w, ip[IP_SKIP] + i * nj, log.inputs[k, t], nj, y_tmp, nj)
-            if ip[IP_SKIP_SHARED] >= 0:
-                add_direct(w, ip[IP_SKIP_SHARED], log.inputs[k, t], nj, y_tmp, nj)
+            add_directs(w, ip[IP_SKIP] + i * nj if ip[IP_SKIP] >= 0 else -1, ip[IP_SKIP_SHARED], log.inputs[k, t], nj,
+                        y_tmp, nj)
             for j in range(nj):
                 log.outputs[k, t, j] = y_tmp[j]
         for j in range(nj):  # ±H·M, clipped to the command range ±M (H = 1: the thesis' M(2y − 1))

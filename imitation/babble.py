@@ -34,7 +34,7 @@ import numba
 import numpy as np
 
 from .architecture import INV, NETWORK_KINDS, Imitator
-from .networks import add_direct, direct_backward, elman_backward, elman_forward
+from .networks import add_directs, direct_backward, elman_backward, elman_forward
 
 __all__ = ["GOAL_STEPS", "BabbleReport", "babble", "babble_movements"]
 
@@ -120,10 +120,8 @@ def _learn(w, off, n_in, n_hid, n_out, inputs, targets, rate, epochs, memory, sk
         for s in range(inputs.shape[0]):
             for t in range(steps):
                 elman_forward(w, off, n_in, n_hid, n_out, inputs[s, t], hs[t] if memory else hs[0], hs[t + 1], y)
-                if skip >= 0:  # the inverse models' direct weights (architecture ``inverse_skip``)
-                    add_direct(w, skip, inputs[s, t], n_out, y, n_out)
-                if shared >= 0:  # and those every module shares (``skip_sharing``)
-                    add_direct(w, shared, inputs[s, t], n_out, y, n_out)
+                # the inverse models' direct weights (architecture ``inverse_skip``), own and shared
+                add_directs(w, skip, shared, inputs[s, t], n_out, y, n_out)
                 for o in range(n_out):
                     err[o] = targets[s, t, o] - y[o]
                     total += err[o] * err[o]

@@ -35,6 +35,7 @@ from dance.core.compat_numba import ensure_disk_cache
 __all__ = [
     "NetShape",
     "add_direct",
+    "add_directs",
     "direct_backward",
     "elman_backward",
     "elman_forward",
@@ -270,6 +271,16 @@ def add_direct(w, off, x, first, y, n):
         yo = min(max(y[o], 1e-15), 1.0 - 1e-15)
         z = math.log(yo / (1.0 - yo)) + w[off + o] * (x[first + o] - 0.5)
         y[o] = 1.0 / (1.0 + math.exp(-z))
+
+
+@numba.njit(cache=True)
+def add_directs(w, own, shared, x, first, y, n):
+    """``add_direct`` of a module's own direct weights at ``own``, then of those every module shares at
+    ``shared`` (architecture ``skip_sharing``); an offset of −1 is a set the architecture does not have."""
+    if own >= 0:
+        add_direct(w, own, x, first, y, n)
+    if shared >= 0:
+        add_direct(w, shared, x, first, y, n)
 
 
 @numba.njit(cache=True)

@@ -82,7 +82,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from .networks import add_direct, elman_forward
+from .networks import add_directs, elman_forward
 
 __all__ = ["DEFAULT_SETTINGS", "RecognitionSettings", "demonstration_motion", "filter_log_evidence", "filter_responsibilities",
            "group_evidence", "module_evidence", "running_median", "switching_probabilities"]
@@ -164,10 +164,8 @@ def _evidence(w, nets, memory, output_gain, demo, span, dt, fwd_sq, inv_sq, fwd_
                 else:
                     x[nj + j] = demo[t + 1, j]
             elman_forward(w, nets[ki, 0], nets[ki, 1], nets[ki, 2], nets[ki, 3], x, hi, hi_new, y)
-            if skip >= 0:  # the direct weights v'_j → y_j (architecture ``inverse_skip``)
-                add_direct(w, skip + i * nj, x, nj, y, nj)
-            if shared >= 0:  # and those every module shares (``skip_sharing``)
-                add_direct(w, shared, x, nj, y, nj)
+            # the direct weights v'_j → y_j (architecture ``inverse_skip``), own and shared
+            add_directs(w, skip + i * nj if skip >= 0 else -1, shared, x, nj, y, nj)
             s_u[:], uv[:], uu[:], vv[:] = 0.0, 0.0, 0.0, 0.0
             for j in range(nj):
                 g = group[j]
@@ -284,8 +282,7 @@ def group_evidence(weights: np.ndarray, nets: np.ndarray, output_gain: float, de
     _evidence(np.ascontiguousarray(weights, dtype=np.float64), nets, np.array(memory, dtype=np.bool_),
               float(output_gain), np.ascontiguousarray(demo, dtype=np.float64),
               np.ascontiguousarray(span, dtype=np.float64), float(dt), fwd_sq, inv_sq, fwd_cos, inv_cos,
-              change, float(headroom), int(skip), groups,
-              int(shared_skip))
+              change, float(headroom), int(skip), groups, int(shared_skip))
     out = []
     for g in range(ng):
         f, u = fwd_sq[:, :, g], inv_sq[:, :, g]
