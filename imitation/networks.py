@@ -275,8 +275,19 @@ def add_direct(w, off, x, first, y, n):
 
 @numba.njit(cache=True)
 def add_directs(w, own, shared, x, first, y, n):
-    """``add_direct`` of a module's own direct weights at ``own``, then of those every module shares at
-    ``shared`` (architecture ``skip_sharing``); an offset of −1 is a set the architecture does not have."""
+    """``add_direct`` of a module's own direct weights, then of those every module shares (``skip_sharing``).
+
+    Parameters
+    ----------
+    w
+        The flat weight vector.
+    own, shared
+        Where the module's own n direct weights and the shared n start; −1 for a set the
+        architecture does not have.
+    x, first, y, n
+        As ``add_direct``: the input, the first input that feeds an output, the output (changed
+        in place) and how many outputs have a direct weight.
+    """
     if own >= 0:
         add_direct(w, own, x, first, y, n)
     if shared >= 0:
