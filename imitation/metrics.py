@@ -43,7 +43,6 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 if TYPE_CHECKING:  # for the hints only: the numbers need neither
     from .architecture import Imitator
@@ -195,6 +194,8 @@ def boundary_f1(winner, context, tolerance: int = 2) -> float:
         return 0.0
     dist = np.abs(bw[:, None] - bc[None, :])
     cost = np.where(dist <= tolerance, dist / (tolerance + 1.0), 1e6)
+    from scipy.optimize import linear_sum_assignment  # lazy import: scipy.optimize takes 0.7 s
+
     rows, cols = linear_sum_assignment(cost)
     matched = int((dist[rows, cols] <= tolerance).sum())
     if matched == 0:

@@ -28,7 +28,6 @@ from dataclasses import dataclass
 from fractions import Fraction
 
 import numpy as np
-from scipy import signal
 
 from dance.core.errors import InputError
 
@@ -42,6 +41,14 @@ _STOPBAND_DB = 60.0  # FIR attenuation at and above the output Nyquist frequency
 _PASSBAND = 0.8  # passband edge as a fraction of the lower Nyquist frequency
 EDGES = ("each finite run extended at both ends by linear prediction (Burg AR(12) on up to 2 s, "
          "linear trend removed); runs under 48 samples by point reflection")
+
+
+def _signal():
+    """``scipy.signal``, imported where a capture is resampled: it takes over a second to import,
+    and the commands that only read angles (``dance train``, ``run``, ``recognize``) never need it."""
+    from scipy import signal  # lazy import: see the docstring
+
+    return signal
 
 
 def finite_runs(valid: np.ndarray) -> list[tuple[int, int]]:
@@ -246,13 +253,13 @@ class Resampler:
         fs_up = self.source_hz * up
         nyq_low = min(self.source_hz, self.target_hz) / 2
         width = (1 - _PASSBAND) * nyq_low / (fs_up / 2)  # transition width, fraction of Nyquist
-        numtaps, beta = signal.kaiserord(_STOPBAND_DB, width)
+        numtaps, beta = _signal().kaiserord(_STOPBAND_DB, width)
         numtaps |= 1  # odd: a whole-sample delay, compensated exactly
         cutoff = (1 + _PASSBAND) / 2 * nyq_low
-        return signal.firwin(numtaps, cutoff, window=("kaiser", beta), fs=fs_up)
+        return _signal().firwin(numtaps, cutoff, window=("kaiser", beta), fs=fs_up)
 
     def _butter(self):
-        return signal.butter(self.lowpass_order, self.lowpass_hz, btype="low", fs=self.source_hz, output="sos")
+        return _signal().butter(self.lowpass_order, self.lowpass_hz, btype="low", fs=self.source_hz, output="sos")
 
     def describe(self) -> dict:
         """What this resampler does, for the JSON report.
@@ -348,7 +355,7 @@ class Resampler:
         # the filter's impulse response has decayed after a few periods of the cut-off
         pad = int(math.ceil(4 * self.source_hz / self.lowpass_hz)) + 3 * self.lowpass_order
         padded = extend_run(run, pad, pad, self.source_hz)
-        return signal.sosfiltfilt(sos, padded, padtype=None)[pad : pad + len(run)]
+        return _signal().sosfiltfilt(sos, padded, padtype=None)[pad : pad + len(run)]
 
     def _out_span(self, a: int, b: int) -> tuple[int, int]:
         """Output indices ``[j0, j1)`` whose times fall within input samples ``a .. b-1``."""
@@ -379,6 +386,6 @@ class Resampler:
         stop = a + len(run) + need
         after = stop - (a + len(run))
         padded = extend_run(run, before, after, self.source_hz)
-        res = signal.resample_poly(padded, up, down, window=taps, padtype="constant")
+        res = _signal().resample_poly(padded, up, down, window=taps, padtype="constant")
         j_start = start * up // down
         y[j0:j1] = res[j0 - j_start : j1 - j_start]

@@ -36,3 +36,20 @@ def shared_data() -> Path:
 @pytest.fixture
 def repo() -> Path:
     return REPO
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """A local Ray instance with 2 CPUs for the tests of one module (its workers import this checkout):
+    started once there, as a Ray start and its workers' imports take seconds; searches and comparisons
+    use it as it is (``RaySession`` takes a running instance). Shut down after the module, so a test
+    elsewhere that starts its own (``test_modes``' comparison) does. Yields the gcs address for
+    ``--address``."""
+    import ray
+
+    path = os.environ.get("PYTHONPATH")
+    os.environ["PYTHONPATH"] = str(REPO) + (os.pathsep + path if path else "")
+    context = ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False,
+                       logging_level="WARNING")
+    yield context.address_info["gcs_address"]
+    ray.shutdown()

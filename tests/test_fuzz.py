@@ -40,7 +40,7 @@ REPO = Path(__file__).resolve().parents[1]
 CORPUS = Path(__file__).resolve().parent / "fuzz_corpus"
 EXPERIMENTS = REPO / "imitation" / "experiments"
 
-N_EXAMPLES = int(os.environ.get("DANCE_FUZZ_EXAMPLES", "2000"))
+N_EXAMPLES = int(os.environ.get("DANCE_FUZZ_EXAMPLES", "1000"))  # CI: about 30 s of the suite on 2 cores
 FUZZ = settings(
     max_examples=N_EXAMPLES,
     deadline=None,

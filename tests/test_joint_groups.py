@@ -10,7 +10,9 @@ import numpy as np
 import pandas as pd
 import pytest
 from _helpers import dance_command, dance_env
+from click.testing import CliRunner
 
+from dance.cli import main
 from dance.core.errors import InputError
 from imitation.architecture import Imitator
 from imitation.composite import limb_composites
@@ -101,9 +103,8 @@ def test_a_wrong_grouping_is_one_error_line(tmp_path):
 
 
 def test_dance_compose_writes_every_composite_beside_the_baselines(ks_run, tmp_path):
-    proc = subprocess.run(dance_command("compose", ks_run.files.path, "--out", tmp_path / "c"), env=dance_env(),
-                          capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stderr
+    proc = CliRunner().invoke(main, ["compose", str(ks_run.files.path), "--out", str(tmp_path / "c")])
+    assert proc.exit_code == 0, proc.output
     report = json.loads((tmp_path / "c" / "composites.json").read_text())
     assert sorted(report["composites"]) == ["arms left K + legs right K", "arms right K + legs left K"]
     assert report["composites"]["arms left K + legs right K"] == {"r_arm": "left K", "l_arm": "left K",
@@ -117,9 +118,8 @@ def test_dance_compose_writes_every_composite_beside_the_baselines(ks_run, tmp_p
     assert report["medians"]["groups"]["no_context_feedforward"] == pytest.approx(
         ff.xs("groups", level=1)["tracking_mae_deg"].median(), rel=1e-5)
     assert "P controller" in proc.stdout and "wrote" in proc.stdout
-    bad = subprocess.run(dance_command("compose", ks_run.files.path, "--groups", "body", "--out", tmp_path / "d"),
-                         env=dance_env(), capture_output=True, text=True)
-    assert bad.returncode == 2 and not (tmp_path / "d").exists()
+    bad = CliRunner().invoke(main, ["compose", str(ks_run.files.path), "--groups", "body", "--out", str(tmp_path / "d")])
+    assert bad.exit_code == 2 and not (tmp_path / "d").exists()
 
 
 def test_a_repeated_movement_makes_one_composite_per_pair_of_movements():

@@ -9,8 +9,10 @@ import numpy as np
 import pandas as pd
 import pytest
 from _helpers import dance_command, dance_env
+from click.testing import CliRunner
 from rerun.chunk import RrdReader
 
+from dance.cli import main
 from imitation.config import load_config
 from imitation.posture_baseline import VELOCITY_WEIGHT, nearest_posture_responsibilities
 from imitation.recognition import (
@@ -181,20 +183,26 @@ def test_the_module_in_charge_keeps_a_slow_end_and_a_moving_change_switches():
 
 
 def test_bad_targets_and_options_are_one_line(ks_run, tmp_path):
+    """The first case in a real process (no traceback reaches the terminal), the rest in this one."""
     wrong = tmp_path / "wrong.angles.csv"
     wrong.write_text("time,step,r_elbow_x,context\n0,0,0.1,a\n")
-    for args, message in (
+    for k, (args, message) in enumerate((
         ((wrong,), "missing joint column(s)"),
         ((tmp_path / "nope.csv",), "nope.csv"),
         ((wrong, "--shuffle", "1"), "--shuffle"),
         (("--switch-prob", "0",), "--switch-prob"),
         (("--motion-scale", "-1",), "--motion-scale"),
-    ):
-        proc = subprocess.run(dance_command("recognize", ks_run, *args, "--out", tmp_path / "o"),
-                              capture_output=True, text=True, env=dance_env())
-        assert proc.returncode == 2, proc.stderr
-        lines = proc.stderr.strip().splitlines()
-        assert len(lines) == 1 and lines[0].startswith("error:") and message in lines[0], proc.stderr
+    )):
+        argv = ["recognize", ks_run, *args, "--out", tmp_path / "o"]
+        if k == 0:
+            proc = subprocess.run(dance_command(*argv), capture_output=True, text=True, env=dance_env())
+            code, stderr = proc.returncode, proc.stderr
+        else:
+            result = CliRunner().invoke(main, [str(a) for a in argv])
+            code, stderr = result.exit_code, result.stderr
+        assert code == 2, stderr
+        lines = stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error:") and message in lines[0], stderr
     assert not (tmp_path / "o").exists()
 
 

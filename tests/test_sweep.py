@@ -1,14 +1,14 @@
 """Sweeps and evolution on a local Ray with 2 workers (issue 16): real trainings of Ks (20 epochs),
 a failed run recorded, a killed driver resumed with nothing lost or run twice, CMA-ES resumed.
 
-Ray starts once for the module (seconds); every search here uses it (``RaySession`` takes an
-instance that is running), and the killed driver is a subprocess connected to it by ``--address``.
+Ray starts once for the module (``cluster`` in conftest.py: seconds); every search here uses it
+(``RaySession`` takes an instance that is running), and the killed driver is a subprocess connected to
+it by ``--address``.
 """
 
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import time
@@ -16,10 +16,8 @@ import time
 import numpy as np
 import pandas as pd
 import pytest
-import ray
 from _helpers import dance_command, dance_env
 from click.testing import CliRunner
-from conftest import REPO
 
 from dance.cli import main
 from dance.core.errors import InputError
@@ -30,17 +28,6 @@ from imitation.search_config import decode, encode, load_search
 from imitation.sweep import parse_grid, sweep
 
 EPOCHS = 20
-
-
-@pytest.fixture(scope="module")
-def cluster():
-    """A local Ray instance with 2 CPUs; its workers import this checkout."""
-    path = os.environ.get("PYTHONPATH")
-    os.environ["PYTHONPATH"] = str(REPO) + (os.pathsep + path if path else "")
-    context = ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False,
-                       logging_level="WARNING")
-    yield context.address_info["gcs_address"]
-    ray.shutdown()
 
 
 def _stamps(out):

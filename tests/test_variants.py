@@ -170,7 +170,8 @@ def test_variant_key_errors_in_files_and_sizes(tmp_path):
 # ------------------------------------------------------------------------------ compare
 
 
-def test_compare_writes_the_table_and_a_rerun_skips_finished_runs(tmp_path):
+def test_compare_writes_the_table_and_a_rerun_skips_finished_runs(cluster, tmp_path):
+    """Both runs of the comparison on one Ray (``cluster``); `test_modes`' starts its own local instance."""
     out = tmp_path / "cmp"
     args = ["compare", "ks", "--variants", f"thesis,{BEST}+modules=3", "--seeds", "2", "--epochs", "3",
             "--out", str(out), "--no-rrd", "--no-figures", "--jobs", "2"]

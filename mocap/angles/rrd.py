@@ -16,7 +16,6 @@ import numpy as np
 import pandas as pd
 import rerun as rr
 import rerun.blueprint as rrb
-from scipy.spatial.transform import Rotation
 
 from dance.core.rrd import close_rrd, log_marks, log_states, open_rrd, segment_strips
 
@@ -282,6 +281,8 @@ def _log_moving(rec, entity: str, origin: np.ndarray, R: np.ndarray, times: np.n
         return None
     mats = np.transpose(R[ok], (0, 2, 1))  # columns = local axes in the parent frame
     # as quaternions (xyzw, as Rerun's): Rerun converts a column of 3x3 matrices one by one
+    from scipy.spatial.transform import Rotation  # lazy import: 0.4 s, and reading angles never needs it
+
     quats = Rotation.from_matrix(mats).as_quat()
     rec.send_columns(entity, indexes=_timeline(times[ok]),
                      columns=rr.Transform3D.columns(translation=origin[ok], quaternion=quats))
