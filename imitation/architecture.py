@@ -180,8 +180,9 @@ With a fade τ_s (``skip_shared_epochs`` > 0) the shared set learns at δ e^(−
 learnt, so the modules first learn one servo together and then each refines its own on top of it
 (as the ownership prior's onset first lets them learn every movement together). Measured, not
 shipped: sharing closes the modules' gap to one network in tracking; it costs recognition without
-the label — YMCA's own without the fade, new performances of YMCA with it, as the modules' servos
-differ less (docs/results.md, "One servo for every module").
+the label — YMCA's own without the fade, new performances of YMCA with τ_s = 1000, as the modules'
+servos differ less; τ_s = 100 keeps most of the tracking and hardly costs recognition (docs/results.md,
+"One servo for every module", "The fade's time constant").
 
 Memory (``memory``, the ``NETWORK_KINDS`` that keep one; all three by default, as in the
 thesis): a network kind not listed is a plain feedforward network, h_t = f(W_in x_t + b_h).
