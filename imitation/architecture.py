@@ -1086,8 +1086,7 @@ def _predict(w, nets, ip, fp, t, targets, targets_rad, context, prior, log, h_tm
             log.inputs[k, t, nj : 2 * nj] = targets[t]
         _activate(w, nets, k, t, ip[IP_MEMORY + INV], log, h_tmp, y_tmp)
         if ip[IP_SKIP] >= 0 or ip[IP_SKIP_SHARED] >= 0:  # y_j = σ(net_j + s_j (v'_j − 1/2))
-            add_directs(w, ip[IP_SKIP] + i * nj if ip[IP_SKIP] >= 0 else -1, ip[IP_SKIP_SHARED], log.inputs[k, t], nj,
-                        y_tmp, nj)
+            add_directs(w, ip[IP_SKIP], i, ip[IP_SKIP_SHARED], log.inputs[k, t], nj, y_tmp, nj)
             for j in range(nj):
                 log.outputs[k, t, j] = y_tmp[j]
         for j in range(nj):  # ±H·M, clipped to the command range ±M (H = 1: the thesis' M(2y − 1))

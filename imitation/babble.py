@@ -103,9 +103,10 @@ def babble_movements(robot, initial: np.ndarray, lower: np.ndarray, upper: np.nd
 
 
 @numba.njit(cache=True)
-def _learn(w, off, n_in, n_hid, n_out, inputs, targets, rate, epochs, memory, skip, shared):
+def _learn(w, off, n_in, n_hid, n_out, inputs, targets, rate, epochs, memory, skip, module, shared):
     """Online steps of (5.6), one step back, for one Elman network on sequences (``networks``'
-    forward and backward passes); the RMS output error before the first pass and after the last."""
+    forward and backward passes), with module ``module``'s direct weights (``add_directs``); the RMS
+    output error before the first pass and after the last."""
     steps = inputs.shape[1]
     hs = np.zeros((steps + 1, n_hid))  # hs[0] the cleared memory, hs[t + 1] step t's activation
     pair = np.zeros((2, n_hid))  # a network without memory: step t alone, its context 0
@@ -121,7 +122,7 @@ def _learn(w, off, n_in, n_hid, n_out, inputs, targets, rate, epochs, memory, sk
             for t in range(steps):
                 elman_forward(w, off, n_in, n_hid, n_out, inputs[s, t], hs[t] if memory else hs[0], hs[t + 1], y)
                 # the inverse models' direct weights (architecture ``inverse_skip``), own and shared
-                add_directs(w, skip, shared, inputs[s, t], n_out, y, n_out)
+                add_directs(w, skip, module, shared, inputs[s, t], n_out, y, n_out)
                 for o in range(n_out):
                     err[o] = targets[s, t, o] - y[o]
                     total += err[o] * err[o]
@@ -137,7 +138,7 @@ def _learn(w, off, n_in, n_hid, n_out, inputs, targets, rate, epochs, memory, sk
                     w[i] += g[i]
                     g[i] = 0.0
                 if skip >= 0:
-                    direct_backward(w, skip, inputs[s, t], n_out, y, err, rate, n_out)
+                    direct_backward(w, skip + module * n_out, inputs[s, t], n_out, y, err, rate, n_out)
                 if shared >= 0:
                     direct_backward(w, shared, inputs[s, t], n_out, y, err, rate, n_out)
         errors[e] = math.sqrt(total / max(inputs.shape[0] * steps * n_out, 1))
@@ -201,9 +202,8 @@ def babble(imitator: Imitator, epochs: int, sequences: int, seed: int) -> Babble
     before, after = [], []
     for i in range(spec.n_modules):
         off, n_in, n_hid, n_out = (int(v) for v in nets[3 * i + INV])
-        skip = spec.skip_offset + i * spec.n_joints if spec.skip_offset >= 0 else -1
-        b, a = _learn(imitator.weights, off, n_in, n_hid, n_out, inputs, wanted, spec.rate_inverse, epochs, memory, skip,
-                      spec.shared_skip_offset)
+        b, a = _learn(imitator.weights, off, n_in, n_hid, n_out, inputs, wanted, spec.rate_inverse, epochs, memory,
+                      spec.skip_offset, i, spec.shared_skip_offset)
         before.append(float(b))
         after.append(float(a))
     robot.reset(targets.initial)

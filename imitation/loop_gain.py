@@ -52,16 +52,15 @@ def loop_gains(imitator: Imitator, log: EpochLog) -> np.ndarray:
         x = log.inputs[k, t, :n_in]
         h_prev = log.hidden[k, t, :n_hid] if memory else np.zeros(n_hid)
         h, up, down = np.empty(n_hid), np.empty(n_out), np.empty(n_out)
-        # the module's direct weights v'_j → y_j (``inverse_skip``) and those every module shares
-        own = spec.skip_offset + (k // 3) * nj if spec.skip_offset >= 0 else -1
         for j in range(nj):
             xp, xm = x.copy(), x.copy()
             xp[nj + j] += STEP
             xm[nj + j] -= STEP
             elman_forward(w, off, n_in, n_hid, n_out, xp, h_prev, h, up)
             elman_forward(w, off, n_in, n_hid, n_out, xm, h_prev, h, down)
-            add_directs(w, own, spec.shared_skip_offset, xp, nj, up, nj)
-            add_directs(w, own, spec.shared_skip_offset, xm, nj, down, nj)
+            # the module's direct weights v'_j → y_j (``inverse_skip``) and those every module shares
+            add_directs(w, spec.skip_offset, k // 3, spec.shared_skip_offset, xp, nj, up, nj)
+            add_directs(w, spec.skip_offset, k // 3, spec.shared_skip_offset, xm, nj, down, nj)
             clipped = spec.output_headroom > 1.0 and abs(log.u_mod[t, k // 3, j]) >= spec.output_gain
             gains[t, j] = 0.0 if clipped else (up[j] - down[j]) / (2 * STEP) * to_gain[j]
     return gains

@@ -274,22 +274,24 @@ def add_direct(w, off, x, first, y, n):
 
 
 @numba.njit(cache=True)
-def add_directs(w, own, shared, x, first, y, n):
+def add_directs(w, own, module, shared, x, first, y, n):
     """``add_direct`` of a module's own direct weights, then of those every module shares (``skip_sharing``).
 
     Parameters
     ----------
     w
         The flat weight vector.
-    own, shared
-        Where the module's own n direct weights and the shared n start; −1 for a set the
-        architecture does not have.
+    own, module
+        Where module 0's own n direct weights start (module i's at ``own + i·n``), −1 without
+        them; the module.
+    shared
+        Where the n direct weights every module shares start, −1 without them.
     x, first, y, n
         As ``add_direct``: the input, the first input that feeds an output, the output (changed
         in place) and how many outputs have a direct weight.
     """
     if own >= 0:
-        add_direct(w, own, x, first, y, n)
+        add_direct(w, own + module * n, x, first, y, n)
     if shared >= 0:
         add_direct(w, shared, x, first, y, n)
 

@@ -165,7 +165,7 @@ def _evidence(w, nets, memory, output_gain, demo, span, dt, fwd_sq, inv_sq, fwd_
                     x[nj + j] = demo[t + 1, j]
             elman_forward(w, nets[ki, 0], nets[ki, 1], nets[ki, 2], nets[ki, 3], x, hi, hi_new, y)
             # the direct weights v'_j → y_j (architecture ``inverse_skip``), own and shared
-            add_directs(w, skip + i * nj if skip >= 0 else -1, shared, x, nj, y, nj)
+            add_directs(w, skip, i, shared, x, nj, y, nj)
             s_u[:], uv[:], uu[:], vv[:] = 0.0, 0.0, 0.0, 0.0
             for j in range(nj):
                 g = group[j]
