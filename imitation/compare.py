@@ -247,7 +247,9 @@ def one_module_item(experiment: str, sets: Sequence[str] = ()) -> str:
     -------
     str
         A variant item (``parse_items``), the experiment's variant with ``modules=1`` and
-        each network's hidden layer n times the configured one.
+        each network's hidden layer n times the configured one. With one module a set of
+        direct weights every module shares is a second copy of its own (``skip_sharing``),
+        so the item keeps the one set: ``skip_sharing=own``, ``skip_shared_epochs=0``.
     """
     config = load_config(experiment, sets)
     config = resolve(config, load_targets(config))
@@ -256,6 +258,8 @@ def one_module_item(experiment: str, sets: Sequence[str] = ()) -> str:
     for key in ("forward_net", "inverse_net", "rp_net"):
         shape = parse_shape(getattr(a, key))
         nets.append(f"{key}={shape.n_in}-{a.modules * shape.n_hidden}-{shape.n_out}")
+    if a.skip_sharing != "own":
+        nets += ["skip_sharing=own", "skip_shared_epochs=0"]
     return "+".join([a.variant, "modules=1", *nets])
 
 

@@ -613,9 +613,10 @@ def _check_nets(a: ArchitectureSection, joints: int, fail) -> None:
                 fail(f"architecture.{key}", _size_message(value, key, joints, shape.n_in))
     if a.skip_shared_epochs > 0 and a.skip_sharing == "own":
         fail("architecture.skip_shared_epochs", 'needs skip_sharing = "shared" or "both": it fades the shared direct '
-                                                "weights' learning")
+                                                "weights' learning (with skip_sharing = \"own\" set it to 0)")
     if a.skip_sharing != "own" and not a.inverse_skip:
-        fail("architecture.skip_sharing", "needs inverse_skip = true: it shares the inverse models' direct weights")
+        fail("architecture.skip_sharing", "needs inverse_skip = true: it shares the inverse models' direct weights "
+                                          '(without them set skip_sharing = "own" and skip_shared_epochs = 0)')
     if a.inverse_skip and a.inverse_input == "target":
         fail("architecture.inverse_skip", 'needs inverse_input = "change": the direct weights carry the speed asked '
                                           "of each joint, which the target posture is not")

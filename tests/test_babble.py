@@ -104,7 +104,8 @@ def test_training_babbles_before_its_first_epoch(tmp_path):
     from imitation.trainer import train
 
     def first_epochs(sets):
-        config = load_config("ks", ["run.rrd=false", "architecture.inverse_skip=false", *sets], epochs=3)
+        config = load_config("ks", ["run.rrd=false", "architecture.inverse_skip=false",
+                                    "architecture.skip_sharing=own", "architecture.skip_shared_epochs=0", *sets], epochs=3)
         return train(config, tmp_path / str(len(sets)), progress=False).summary.feedback_ratio_first10
 
     babbled, from_scratch = first_epochs(["architecture.babble_epochs=3"]), first_epochs([])

@@ -76,7 +76,8 @@ def test_inverse_input_in_the_configs():
         load_config("ks", ["architecture.inverse_input=velocity"])
     for name, sets, expected in (("ks", [], "change"), ("cheerleader", [], "change"), ("ks-thesis", [], "target"),
                                  ("cheerleader-thesis", [], "target"),
-                                 ("ks", ["architecture.inverse_input=target", "architecture.inverse_skip=false"], "target")):
+                                 ("ks", ["architecture.inverse_input=target", "architecture.inverse_skip=false",
+                                         "architecture.skip_sharing=own", "architecture.skip_shared_epochs=0"], "target")):
         config = load_config(name, sets)
         targets = load_targets(config)
         spec = architecture_spec(resolve(config, targets), targets)
@@ -175,8 +176,10 @@ def test_the_shared_direct_weights_fade_out_of_learning():
     late.epoch(learn=True)
     np.testing.assert_allclose(late.weights[shared], before[shared], atol=1e-12)
     assert not np.allclose(late.weights[own], before[own])
-    with pytest.raises(InputError, match="architecture.skip_shared_epochs"):
-        load_config("ks", ["architecture.skip_shared_epochs=1000"])
-    config = load_config("ks", ["architecture.skip_sharing=both", "architecture.skip_shared_epochs=1000"])
-    t = load_targets(config)
-    assert architecture_spec(resolve(config, t), t).skip_shared_epochs == 1000.0
+    with pytest.raises(InputError, match="architecture.skip_shared_epochs.*set it to 0"):
+        load_config("ks", ["architecture.skip_sharing=own"])  # the shipped fade needs a shared set
+    for sets, tau in (([], 100.0), (["architecture.skip_shared_epochs=1000"], 1000.0)):
+        config = load_config("ks", sets)
+        t = load_targets(config)
+        spec = architecture_spec(resolve(config, t), t)
+        assert (spec.skip_sharing, spec.skip_shared_epochs) == ("both", tau)

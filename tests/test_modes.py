@@ -140,7 +140,8 @@ def test_compare_writes_the_baselines(tmp_path):
                      baselines=True)
     table = pd.read_csv(out / "compare.csv")
     items = table["item"].tolist()
-    assert items == ["thesis", "anneal+modules=1+forward_net=8-8-4+inverse_net=8-8-4+rp_net=2-4-1",
+    assert items == ["thesis", "anneal+modules=1+forward_net=8-8-4+inverse_net=8-8-4+rp_net=2-4-1"
+                     "+skip_sharing=own+skip_shared_epochs=0",
                      "feedback-only (K tuned)", "P controller (zero lag, ±M)"]
     assert len(result.runs) == 2  # thesis is not added twice
     baseline = table.set_index("item")
