@@ -175,14 +175,14 @@ over i of the rule above): the servo they stand for is the plant's, the same whi
 is performed, so it is learnt from every step instead of each module learning its own from its
 1/n share of them, and the hidden units keep what is particular to each movement. ``"both"``
 adds each module's own set to the shared one, y^i_j = σ(net^i_j + (s_j + s^i_j)(v'_j − 1/2)), so
-a module can still differ in its gain; ``"own"`` (the default) is each module's own set alone.
+a module can still differ in its gain; ``"own"`` (the code's default, as ``inverse_skip`` is off) is each module's own set alone.
 With a fade τ_s (``skip_shared_epochs`` > 0) the shared set learns at δ e^(−e/τ_s) over the epochs e
 learnt, so the modules first learn one servo together and then each refines its own on top of it
-(as the ownership prior's onset first lets them learn every movement together). Measured, not
-shipped: sharing closes the modules' gap to one network in tracking; it costs recognition without
-the label — YMCA's own without the fade, new performances of YMCA with τ_s = 1000, as the modules'
-servos differ less; τ_s = 100 keeps most of the tracking and hardly costs recognition (docs/results.md,
-"One servo for every module", "The fade's time constant").
+(as the ownership prior's onset first lets them learn every movement together). Sharing closes the
+modules' gap to one network in tracking; it costs recognition without the label — YMCA's own without
+the fade, new performances of YMCA with τ_s = 1000, as the modules' servos differ less; τ_s = 100
+keeps most of the tracking and hardly costs recognition, and is what the shipped experiments use
+(``"both"``, 100; docs/results.md, "One servo for every module", "The fade's time constant").
 
 Memory (``memory``, the ``NETWORK_KINDS`` that keep one; all three by default, as in the
 thesis): a network kind not listed is a plain feedforward network, h_t = f(W_in x_t + b_h).

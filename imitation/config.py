@@ -321,10 +321,11 @@ class ArchitectureSection:
     inverse_skip: bool = False
     # whose direct weights: "own" (each module its own set), "shared" (one set every module uses
     # and learns from its own steps, as the servo they stand for is the plant's, the same in every
-    # movement), or "both" (the shared set plus each module's own)
+    # movement), or "both" (the shared set plus each module's own; the shipped experiments)
     skip_sharing: str = field(default="own", metadata=meta(choices=SKIP_SHARINGS))
     # τ_s (epochs): the shared direct weights learn at δ e^(−e/τ_s), so the modules learn one servo
     # together first and then each refines its own ("both"); 0: the shared set learns throughout
+    # (the shipped experiments: 100)
     skip_shared_epochs: float = field(default=0.0, metadata=meta(ge=0))
     # K_end (1/s): K applied to the robot fades from feedback_gain to this (None: no fade); the
     # inverse models' error keeps feedback_gain (imitation/architecture.py, "Feedback fade")
