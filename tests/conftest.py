@@ -53,3 +53,41 @@ def cluster():
                        logging_level="WARNING")
     yield context.address_info["gcs_address"]
     ray.shutdown()
+
+
+# Test modules that never call the training kernels (numba, ``cache=True``): parsing, cleaning,
+# angles, structure. On a fresh clone those kernels compile in ≈ 30 s, in every worker that
+# trains before the disk cache has them.
+COMPILE_FREE = {"test_angles", "test_c3d", "test_cleaning", "test_compat_c3d", "test_compat_mujoco",
+                "test_export", "test_formats", "test_fuzz", "test_fuzz_trc", "test_gapfill",
+                "test_ingest", "test_metrics", "test_scale", "test_specs", "test_structure",
+                "test_synth", "test_typed_toml"}
+#: tests of those modules that do compile kernels (the docstrings' examples call some)
+COMPILING = {"test_structure::test_docstring_examples_run"}
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """The training tests first, then the compile-free ones, the modules with most tests first.
+
+    xdist's worksteal hands the first half of this list to one worker and the second half to
+    the other; with more compile-free tests than training ones the second half is all
+    compile-free, so that worker parses files while the first compiles the kernels, and finds
+    them on disk when it takes training tests over (from the end of the other's queue). On a
+    fresh clone this saves one of the two compilations; a module not listed above counts as
+    training, which costs nothing but this saving. The order is the same in every worker.
+    """
+    def module(item) -> str:
+        return Path(str(item.fspath)).stem
+
+    counts: dict[str, int] = {}
+    for item in items:
+        counts[module(item)] = counts.get(module(item), 0) + 1
+    first = {name: k for k, name in enumerate(dict.fromkeys(module(item) for item in items))}
+
+    def key(item) -> tuple:
+        name = module(item)
+        if name not in COMPILE_FREE or f"{name}::{item.originalname}" in COMPILING:
+            return (0, first[name])
+        return (1, -counts[name], name)
+
+    items.sort(key=key)  # stable: the tests of one module keep their order

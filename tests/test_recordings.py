@@ -113,7 +113,7 @@ def test_training_streams_live_to_a_grpc_server(tmp_path, run_dir):
     finally:
         os.killpg(server.pid, signal.SIGINT)
         try:
-            server.wait(15)  # the viewer's own shutdown; slow on a loaded machine
+            server.wait(3)  # the viewer's own shutdown: 0.2 s alone, past 15 s in the full suite at times
         except subprocess.TimeoutExpired:
             os.killpg(server.pid, signal.SIGKILL)  # what it received is on disk already (its size stopped growing)
             server.wait()
