@@ -243,7 +243,7 @@ from numba.extending import intrinsic
 from dance.core.compat_mujoco import data_address, mj_step_address, model_address
 from sim.robot import Robot
 
-from .networks import NetShape, add_directs, direct_backward, elman_backward, elman_forward, n_params
+from .networks import NetShape, add_directs, direct_backward, elman_backward, elman_forward, largest_layer, n_params
 from .recognition import (
     DEFAULT_SETTINGS,
     RecognitionSettings,
@@ -1071,19 +1071,23 @@ def _predict(w, nets, ip, fp, t, targets, targets_rad, context, prior, log, h_tm
     x_t = log.x[t]
     for i in range(n):
         k = 3 * i + RP
-        log.inputs[k, t, :nc] = context[t]
+        for c in range(nc):  # element loops, not slices: no shape-mismatch error path to compile
+            log.inputs[k, t, c] = context[t, c]
         if ip[IP_RP_STATE]:
-            log.inputs[k, t, nc : nc + nj] = x_t
+            for j in range(nj):
+                log.inputs[k, t, nc + j] = x_t[j]
         _activate(w, nets, k, t, ip[IP_MEMORY + RP], log, h_tmp, y_tmp)
         log.p[t, i] = prior[t, 0, i] if prior.shape[0] > 0 else y_tmp[0]
     for i in range(n):
         k = 3 * i + INV
-        log.inputs[k, t, :nj] = x_t
+        for j in range(nj):
+            log.inputs[k, t, j] = x_t[j]
         if ip[IP_INV_INPUT]:  # "change": v'_t = (θ'_t − θ_t)/Δt in the output's units
             for j in range(nj):
                 log.inputs[k, t, nj + j] = ((targets_rad[t, j] - log.theta[t, j]) / fp[FP_DT] / M + 1.0) / 2.0
         else:
-            log.inputs[k, t, nj : 2 * nj] = targets[t]
+            for j in range(nj):
+                log.inputs[k, t, nj + j] = targets[t, j]
         _activate(w, nets, k, t, ip[IP_MEMORY + INV], log, h_tmp, y_tmp)
         if ip[IP_SKIP] >= 0 or ip[IP_SKIP_SHARED] >= 0:  # y_j = σ(net_j + s_j (v'_j − 1/2))
             add_directs(w, ip[IP_SKIP], i, ip[IP_SKIP_SHARED], log.inputs[k, t], nj, y_tmp, nj)
@@ -1175,7 +1179,8 @@ def _forward_models(w, nets, ip, fp, t, log, h_tmp, y_tmp):
     M = fp[FP_M]
     for i in range(n):
         k = 3 * i + FWD
-        log.inputs[k, t, :nj] = log.x[t]
+        for j in range(nj):
+            log.inputs[k, t, j] = log.x[t, j]
         for j in range(nj):
             u = log.u_mod[t, i, j] if ip[IP_COUPLING] == 0 else log.u[t, j]
             log.inputs[k, t, nj + j] = (u / M + 1.0) / 2.0
@@ -1247,7 +1252,7 @@ def run_epoch(w, g, nets, ip, fp, targets, targets_rad, context, prior, noise, p
     if ip[IP_FADE] and learn:  # K_e = K_end + (K − K_end) e^(−e/τ_K), e = epochs learnt so far
         gain = fp[FP_K_END] + (gain - fp[FP_K_END]) * math.exp(-w[state] / fp[FP_K_EPOCHS])
     eta = fp[FP_USAGE_RATE]
-    size = max(nets[:, 1].max(), nets[:, 2].max(), nets[:, 3].max())
+    size = largest_layer(nets)
     h_tmp = np.empty(size)
     y_tmp = np.empty(size)
     err = np.empty(size)

@@ -39,6 +39,7 @@ __all__ = [
     "direct_backward",
     "elman_backward",
     "elman_forward",
+    "largest_layer",
     "n_params",
     "parse_shape",
     "sigmoid",
@@ -271,6 +272,29 @@ def add_direct(w, off, x, first, y, n):
         yo = min(max(y[o], 1e-15), 1.0 - 1e-15)
         z = math.log(yo / (1.0 - yo)) + w[off + o] * (x[first + o] - 0.5)
         y[o] = 1.0 / (1.0 + math.exp(-z))
+
+
+@numba.njit(cache=True)
+def largest_layer(nets):
+    """The widest layer of any network of a net table: the size of the buffers one pass needs.
+
+    A loop, not ``nets[:, 1:4].max()``: numba compiles numpy's max of a strided view in 0.8 s.
+
+    Parameters
+    ----------
+    nets
+        (K, 4) int64 rows (offset, inputs, hidden, outputs), ``ArchitectureSpec.net_table()``.
+
+    Returns
+    -------
+    int
+        The largest count of inputs, hidden or output units.
+    """
+    size = 0
+    for k in range(nets.shape[0]):
+        for c in range(1, 4):
+            size = max(size, nets[k, c])
+    return size
 
 
 @numba.njit(cache=True)

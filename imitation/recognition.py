@@ -82,7 +82,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from .networks import add_directs, elman_forward
+from .networks import add_directs, elman_forward, largest_layer
 
 __all__ = ["DEFAULT_SETTINGS", "RecognitionSettings", "demonstration_motion", "filter_log_evidence", "filter_responsibilities",
            "group_evidence", "module_evidence", "running_median", "switching_probabilities"]
@@ -145,7 +145,7 @@ def _evidence(w, nets, memory, output_gain, demo, span, dt, fwd_sq, inv_sq, fwd_
     joint, so one pass serves every group)."""
     steps, nj = demo.shape[0] - 1, demo.shape[1]
     n, ng = nets.shape[0] // 3, fwd_sq.shape[2]
-    size = max(nets[:, 1].max(), nets[:, 2].max(), nets[:, 3].max())
+    size = largest_layer(nets)
     x = np.empty(size)
     y = np.empty(size)
     s_u, uv, uu, vv = np.empty(ng), np.empty(ng), np.empty(ng), np.empty(ng)
