@@ -467,7 +467,7 @@ def train(
 
 #: What the first run of an install prints while numba compiles the epoch (measured: 35 s on
 #: the 2-core machine, a fresh clone's first `dance train ks --epochs 2` 46 s, its second 10 s).
-COMPILING_NOTE = "compiling the training kernels (once per install, about 40 s)..."
+COMPILING_NOTE = "compiling the training kernels (once per install, about 30 s)..."
 
 
 #: What a sequential run says at its start unless the ownership prior acts from the first epoch and the
