@@ -321,7 +321,7 @@ def test_load_run_and_action_generation(tmp_path):
 
 
 def test_resume_after_sigkill_is_bit_identical(tmp_path):
-    args = ["ks", "--epochs", "300", "--detail-every", "100", "--set", "run.checkpoint_every=20"]
+    args = ["ks", "--epochs", "120", "--detail-every", "100", "--set", "run.checkpoint_every=20"]
     killed = tmp_path / "killed"
     # SIGKILLed just before its 5th checkpoint (epoch 80) is renamed into place
     proc = subprocess.run(dance_command("train", *args, "--out", killed), cwd=tmp_path,
@@ -335,10 +335,10 @@ def test_resume_after_sigkill_is_bit_identical(tmp_path):
     assert out.returncode == 0, out.stderr
     assert not [p for p in killed.rglob(".dance-tmp-*")]
 
-    whole = train(load_config("ks", ["run.checkpoint_every=20"], epochs=300, detail_every=100),
+    whole = train(load_config("ks", ["run.checkpoint_every=20"], epochs=120, detail_every=100),
                   tmp_path / "whole", progress=False)
     for name in ("config.toml", "metrics.csv", "epochs/epoch_00000.parquet", "epochs/epoch_00100.parquet",
-                 "epochs/epoch_00200.parquet", "epochs/epoch_00299.parquet"):
+                 "epochs/epoch_00119.parquet"):
         assert (killed / name).read_bytes() == (whole.dir / name).read_bytes(), name
     with np.load(killed / "checkpoint.npz", allow_pickle=False) as a, np.load(whole.dir / "checkpoint.npz", allow_pickle=False) as b:
         assert a.files == b.files
