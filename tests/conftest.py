@@ -86,7 +86,7 @@ def pytest_collection_modifyitems(session, config, items):
 
     def key(item) -> tuple:
         name = module(item)
-        if name not in COMPILE_FREE or f"{name}::{item.originalname}" in COMPILING:
+        if name not in COMPILE_FREE or f"{name}::{getattr(item, 'originalname', item.name)}" in COMPILING:
             return (0, first[name])
         return (1, -counts[name], name)
 
