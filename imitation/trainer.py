@@ -465,8 +465,8 @@ def train(
     return _continue(run, timing, progress, live)
 
 
-#: What the first run of an install prints while numba compiles the epoch (measured: 35 s on
-#: the 2-core machine, a fresh clone's first `dance train ks --epochs 2` 46 s, its second 10 s).
+#: What the first run of an install prints while numba compiles the epoch (measured on the 2-core
+#: machine with an empty cache: the first `dance train ks --epochs 2` 27 s, its second 3.7 s).
 COMPILING_NOTE = "compiling the training kernels (once per install, about 30 s)..."
 
 

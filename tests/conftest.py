@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from collections import Counter
 from pathlib import Path
 
 import pytest
@@ -56,7 +57,7 @@ def cluster():
 
 
 # Test modules that never call the training kernels (numba, ``cache=True``): parsing, cleaning,
-# angles, structure. On a fresh clone those kernels compile in ≈ 30 s, in every worker that
+# angles, structure. On a fresh clone those kernels compile in ≈ 25 s, in every worker that
 # trains before the disk cache has them.
 COMPILE_FREE = {"test_angles", "test_c3d", "test_cleaning", "test_compat_c3d", "test_compat_mujoco",
                 "test_export", "test_formats", "test_fuzz", "test_fuzz_trc", "test_gapfill",
@@ -79,10 +80,8 @@ def pytest_collection_modifyitems(session, config, items):
     def module(item) -> str:
         return Path(str(item.fspath)).stem
 
-    counts: dict[str, int] = {}
-    for item in items:
-        counts[module(item)] = counts.get(module(item), 0) + 1
-    first = {name: k for k, name in enumerate(dict.fromkeys(module(item) for item in items))}
+    counts = Counter(module(item) for item in items)  # in the order of first appearance
+    first = {name: k for k, name in enumerate(counts)}
 
     def key(item) -> tuple:
         name = module(item)
