@@ -43,8 +43,8 @@ def repo() -> Path:
 def cluster():
     """A local Ray instance with 2 CPUs for the tests of one module (its workers import this checkout):
     started once there, as a Ray start and its workers' imports take seconds; searches and comparisons
-    use it as it is (``RaySession`` takes a running instance). Shut down after the module, so a test
-    elsewhere that starts its own (``test_modes``' comparison) does. Yields the gcs address for
+    use it as it is (``RaySession`` takes a running instance). Shut down after the module (a search
+    run without it starts and stops a Ray of its own, seconds each). Yields the gcs address for
     ``--address``."""
     import ray
 

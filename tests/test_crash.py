@@ -19,8 +19,8 @@ commit). After every kill:
 
 and finally the stage runs again over the stale temp files and gives the reference.
 For training, a run is killed three times (twice between checkpoints, once while it writes
-its recording) and resumed each time; the result is bit-identical to an uninterrupted run
-(extends ``test_train.test_resume_after_sigkill_is_bit_identical``, which kills once).
+its recording) and resumed each time; the result is bit-identical to an uninterrupted run, and
+resuming the finished run changes nothing.
 """
 
 from __future__ import annotations
@@ -73,6 +73,17 @@ def run_dance(args: list[str], cwd: Path, kill_at: str | None = None) -> None:
         assert out.returncode == 0, out.stderr[-2000:]
     else:
         assert out.returncode == -signal.SIGKILL, f"not killed at {kill_at}: {out.returncode} {out.stderr[-2000:]}"
+
+
+def run_in_process(args: list) -> None:
+    """`dance ARGS` to the end in this process (the kills need processes of their own; the run after
+    them does not, and saves a process start)."""
+    from click.testing import CliRunner
+
+    from dance.cli import main
+
+    out = CliRunner().invoke(main, [str(a) for a in args])
+    assert out.exit_code == 0, out.output[-2000:]
 
 
 def without_created(path: Path) -> dict:
@@ -177,7 +188,7 @@ def test_sigkilled_ingest_leaves_old_or_complete_outputs(captures, tmp_path):
         check_kill_point(out, INGEST_OUT, old, new, point)
     assert any(n.startswith(TEMP_PREFIX) for n in os.listdir(out))
 
-    run_dance(args, tmp_path)  # stale temp files do not get in the way
+    run_in_process(args)  # stale temp files do not get in the way
     assert snapshot(out, INGEST_OUT) == new
 
 def check_after_ingest_kill(out: Path, old: dict, new: dict) -> None:
@@ -218,7 +229,7 @@ def test_sigkilled_angles_leaves_old_or_complete_outputs(captures, tmp_path, mon
         check_after_angles_kill(processed, old, new)
         check_kill_point(processed, ANGLES_OUT, old, new, point)
 
-    run_dance(args, tmp_path)
+    run_in_process(args)
     assert snapshot(processed, ANGLES_OUT) == new
     # plain `dance angles` sees the recordings, not the stale temp files beside them
     lines = convert(processed_dir=processed, rrd=False).summary_lines()
@@ -239,7 +250,7 @@ def check_after_angles_kill(folder: Path, old: dict, new: dict) -> None:
 # ------------------------------------------------------------------------------ train
 def test_train_killed_three_times_resumes_bit_identical(tmp_path):
     from imitation.config import load_config
-    from imitation.trainer import train
+    from imitation.trainer import resume, train
 
     epochs, every = 40, 10
     args = ["train", "ks", "--epochs", epochs, "--detail-every", 15, "--set", f"run.checkpoint_every={every}"]
@@ -274,3 +285,6 @@ def test_train_killed_three_times_resumes_bit_identical(tmp_path):
     a, b = without_created(killed / "summary.json"), without_created(whole / "summary.json")
     assert {k: v for k, v in a.items() if k not in timing} == {k: v for k, v in b.items() if k not in timing}
     assert rrd_content(killed / "recording.rrd") == rrd_content(whole / "recording.rrd")
+    before = {p: p.read_bytes() for p in killed.rglob("*") if p.is_file()}
+    resume(killed, progress=False)  # a finished run: nothing to do, nothing rewritten
+    assert {p: p.read_bytes() for p in killed.rglob("*") if p.is_file()} == before

@@ -86,12 +86,13 @@ def _pipeline_in_process(work: Path) -> None:
 
 @pytest.fixture(scope="module")
 def pipeline_runs(tmp_path_factory) -> list[Path]:
-    """ingest + angles of data/raw/ymca.tsv: twice in this process, twice as `dance` processes
-    (other hash seeds); all at the same paths (reports name their inputs), outputs copied away."""
+    """ingest + angles of data/raw/ymca.tsv: twice in this process, once as `dance` processes
+    (another hash seed: this one's is random); all at the same paths (reports name their inputs),
+    outputs copied away."""
     work = tmp_path_factory.mktemp("det")
     shutil.copy(RAW / "ymca.tsv", work / "ymca.tsv")
     runs = []
-    for k, how in enumerate(("api", "api", "cli", "cli")):
+    for k, how in enumerate(("api", "api", "cli")):
         shutil.rmtree(work / "out", ignore_errors=True)
         if how == "api":
             _pipeline_in_process(work)
@@ -103,31 +104,26 @@ def pipeline_runs(tmp_path_factory) -> list[Path]:
 
 
 def test_ingest_and_angles_outputs_are_identical(pipeline_runs):
-    """Run 0 against 1 (same process), 0 against 2 (API and CLI), 2 against 3 (two processes);
+    """Run 0 against 1 (same process), 0 against 2 (API and CLI: two processes, two hash seeds);
     one test, so that parallel workers do not each make ``pipeline_runs``."""
     assert sorted(p.name for p in pipeline_runs[0].iterdir()) == [
         "ymca.angles.csv", "ymca.angles.json", "ymca.angles.rrd", "ymca.ingest.json", "ymca.ingest.rrd",
         "ymca.markers.parquet"]
-    for a, b in ((0, 1), (0, 2), (2, 3)):
+    for a, b in ((0, 1), (0, 2)):
         _compare_dirs(pipeline_runs[a], pipeline_runs[b])
 
 
 def test_train_outputs_are_identical_across_processes(tmp_path):
+    """A `dance train` process (hash seed 100) against the API in this process (its own hash seed)."""
     from imitation.config import load_config
     from imitation.trainer import train
 
     args = ["train", "ks", "--epochs", "12", "--detail-every", "5", "--seed", "3", "--out", "run"]
-    dirs = []
-    for k in range(2):
-        cwd = tmp_path / f"p{k}"
-        cwd.mkdir()
-        _dance(args, cwd, hash_seed=100 + k)
-        dirs.append(cwd / "run")
+    _dance(args, tmp_path, hash_seed=100)
     train(load_config("ks", epochs=12, seed=3, detail_every=5), tmp_path / "api", progress=False)
-    dirs.append(tmp_path / "api")
+    dirs = [tmp_path / "run", tmp_path / "api"]
     expected = {"checkpoint.npz", "config.toml", "metrics.csv", "recording.rrd", "summary.json", "timing.json",
                 "epochs/epoch_00000.parquet", "epochs/epoch_00005.parquet", "epochs/epoch_00010.parquet",
                 "epochs/epoch_00011.parquet"}
     assert {p.relative_to(dirs[0]).as_posix() for p in dirs[0].rglob("*") if p.is_file()} == expected
     _compare_dirs(dirs[0], dirs[1])
-    _compare_dirs(dirs[0], dirs[2])

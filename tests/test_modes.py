@@ -5,12 +5,10 @@ from __future__ import annotations
 import json
 
 import numpy as np
-import pandas as pd
 import pytest
 
 from imitation.analysis import modes_table
 from imitation.architecture import RP, TEST_MODES
-from imitation.compare import compare
 from imitation.config import load_config
 from imitation.evaluate import MODES, TUNED_MODES, evaluate
 from imitation.metrics import FEEDBACK_GAINS, epoch_mode_numbers
@@ -132,28 +130,6 @@ def test_epoch_arguments_leave_training_bit_identical(ks_run):
     for a, b in zip(plain, explicit):
         np.testing.assert_array_equal(a, b)
     np.testing.assert_array_equal(run.imitator.weights, w1)
-
-
-def test_compare_writes_the_baselines(tmp_path):
-    out = tmp_path / "cmp"
-    result = compare("ks", "thesis", 1, epochs=1, out=out, jobs=2, rrd=False, figures=False, progress=False,
-                     baselines=True)
-    table = pd.read_csv(out / "compare.csv")
-    items = table["item"].tolist()
-    assert items == ["thesis", "anneal+modules=1+forward_net=8-8-4+inverse_net=8-8-4+rp_net=2-4-1"
-                     "+skip_sharing=own+skip_shared_epochs=0",
-                     "feedback-only (K tuned)", "P controller (zero lag, ±M)"]
-    assert len(result.runs) == 2  # thesis is not added twice
-    baseline = table.set_index("item")
-    assert 0 < baseline.loc["feedback-only (K tuned)", "feedback_gain"] <= 50
-    assert baseline.loc["P controller (zero lag, ±M)", "tracking_mae_deg"] > 0
-    for column in ("tracking_feedforward_deg", "tracking_no_context_feedforward_deg", "feedback_share", "nmi_no_context",
-                   "boundary_f1_no_context"):
-        assert np.isfinite(baseline.loc["thesis", column])
-    report = (out / "report.md").read_text()
-    assert "`feedback-only (K tuned)`" in report and "feedback_gain=" in report
-    assert "feedback off (K = 0)" in report and "the best K of the grid" in report
-    assert table.set_index("item").loc["thesis", "tuned_feedback_ratio"] > 0
 
 
 def test_feedback_fade_applies_k_end_while_learning_and_full_k_at_test(tmp_path):

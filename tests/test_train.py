@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import json
 import re
-import signal
-import subprocess
 from dataclasses import fields
 from pathlib import Path
 
@@ -13,8 +11,7 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
-from _helpers import dance_command, dance_env, make_ymca_angles
-from _helpers import epochs_done as _epochs_done
+from _helpers import make_ymca_angles
 from click.testing import CliRunner
 
 from dance.cli import main
@@ -22,7 +19,7 @@ from dance.core.errors import InputError
 from imitation.config import experiment_names, load_config, resolve, to_toml
 from imitation.rundir import metric_columns
 from imitation.targets import SCRIPTS, load_targets, read_angles_csv
-from imitation.trainer import DETAIL_DOC, load_run, resume, train
+from imitation.trainer import DETAIL_DOC, load_run, train
 
 REPO = Path(__file__).resolve().parents[1]
 YMCA_JOINTS = ("r_shoulder_x", "r_elbow_x", "l_shoulder_x", "l_elbow_x")
@@ -164,12 +161,13 @@ def test_train_ymca_runs_no_other_stage(tmp_path, monkeypatch):
 
 
 def test_learning_reduces_the_feedback_ratio_ks(tmp_path):
-    """The shipped Ks config, 1000 epochs (a quarter of the thesis' 4000): feedback falls, tracking improves.
+    """The shipped Ks config, 600 epochs (0.15 of the thesis' 4000): feedback falls, tracking improves.
 
     From scratch (no babbling): the feedback carries much of the first epochs' command (0.40 measured: the
-    direct weights, shared and each module's own, learn within them) and over 10× less at the end.
+    direct weights, shared and each module's own, learn within them) and over 10× less at the end (its
+    ratio 0.025 at epoch 600 measured, 0.015 at 1000).
     """
-    config = load_config("ks", ["run.rrd=false", "run.detail_every=100000"], epochs=1000)
+    config = load_config("ks", ["run.rrd=false", "run.detail_every=100000"], epochs=600)
     assert config.architecture.babble_epochs == 0
     s = train(config, tmp_path / "run", progress=False).summary
     assert s.feedback_ratio_first10 > 0.3
@@ -318,42 +316,6 @@ def test_load_run_and_action_generation(tmp_path):
     b = run.imitator.epoch(learn=False).theta.copy()
     np.testing.assert_array_equal(a, b)
     np.testing.assert_array_equal(run.imitator.weights, before)
-
-
-def test_resume_after_sigkill_is_bit_identical(tmp_path):
-    args = ["ks", "--epochs", "120", "--detail-every", "100", "--set", "run.checkpoint_every=20"]
-    killed = tmp_path / "killed"
-    # SIGKILLed just before its 5th checkpoint (epoch 80) is renamed into place
-    proc = subprocess.run(dance_command("train", *args, "--out", killed), cwd=tmp_path,
-                          env=dance_env(DANCE_TEST_KILL_AT="rename:5:checkpoint.npz"), capture_output=True, text=True)
-    assert proc.returncode == -signal.SIGKILL, proc.stderr
-    done = _epochs_done(killed)
-    assert done == 60, f"not killed mid-run (checkpoint at {done})"
-    assert not (killed / "summary.json").exists()
-    out = subprocess.run(dance_command("train", "--resume", killed), cwd=tmp_path, env=dance_env(),
-                         capture_output=True, text=True)
-    assert out.returncode == 0, out.stderr
-    assert not [p for p in killed.rglob(".dance-tmp-*")]
-
-    whole = train(load_config("ks", ["run.checkpoint_every=20"], epochs=120, detail_every=100),
-                  tmp_path / "whole", progress=False)
-    for name in ("config.toml", "metrics.csv", "epochs/epoch_00000.parquet", "epochs/epoch_00100.parquet",
-                 "epochs/epoch_00119.parquet"):
-        assert (killed / name).read_bytes() == (whole.dir / name).read_bytes(), name
-    with np.load(killed / "checkpoint.npz", allow_pickle=False) as a, np.load(whole.dir / "checkpoint.npz", allow_pickle=False) as b:
-        assert a.files == b.files
-        for key in a.files:
-            np.testing.assert_array_equal(a[key], b[key], err_msg=key)
-    s_killed = json.loads((killed / "summary.json").read_text())
-    s_whole = json.loads((whole.dir / "summary.json").read_text())
-    for key in TIMING_FIELDS:
-        s_killed.pop(key), s_whole.pop(key)
-    assert s_killed == s_whole
-    assert (killed / "recording.rrd").exists()
-    # resuming a finished run changes nothing
-    before = (killed / "metrics.csv").read_bytes()
-    resume(killed, progress=False)
-    assert (killed / "metrics.csv").read_bytes() == before
 
 
 def test_checkpoint_is_deterministic_and_damage_is_reported(tmp_path):
