@@ -590,6 +590,9 @@ def tracking_figure(detail: EpochDetail, title: str = "", winner_background: boo
     return fig
 
 
+_UNIT_TICKS = (0.0, 0.5, 1.0)  #: the ticks of an attractor panel (hidden activations lie in [0, 1])
+
+
 def attractor_figure(detail: EpochDetail, module: int, title: str = "", transient: int = TRANSIENT_STEPS,
                      threshold: float = LAMBDA_ON):
     """Figures 7.11/7.12: a module's hidden nodes k against k + 1.
@@ -644,6 +647,8 @@ def attractor_figure(detail: EpochDetail, module: int, title: str = "", transien
                 ax.set_xlim(-0.02, 1.02)
                 ax.set_ylim(-0.02, 1.02)
                 ax.set_aspect("equal")
+                ax.set_xticks(_UNIT_TICKS)  # three ticks, not six: a third of the figure's drawing time
+                ax.set_yticks(_UNIT_TICKS)
                 ax.tick_params(labelsize=7)
                 ax.set_xlabel(f"hidden node {k + 1}", fontsize=8)
                 ax.set_ylabel(f"hidden node {k + 2}", fontsize=8)
