@@ -8,6 +8,7 @@
   cycles cannot creep back.
 * Public functions of the library's public modules have numpydoc docstrings: a summary
   line and, where they take arguments, a ``Parameters`` section.
+* The README's and docs' relative links name files that exist and headings that do.
 
 The layer and cycle rules are import-linter's (``lint-imports``, contracts in pyproject.toml).
 """
@@ -15,6 +16,7 @@ The layer and cycle rules are import-linter's (``lint-imports``, contracts in py
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
@@ -110,3 +112,31 @@ def test_docstring_examples_run():
         if result.failed:
             failed.append(name)
     assert not failed, f"docstring examples fail in {failed} (run python -m doctest -v on them)"
+
+
+# ------------------------------------------------------------------------------ documents
+def _markdown_files() -> list[Path]:
+    return sorted([*REPO.glob("*.md"), *(REPO / "docs").glob("*.md"), *(REPO / "data").rglob("*.md")])
+
+
+def _github_anchor(heading: str) -> str:
+    """The anchor GitHub gives a heading: lower case, punctuation dropped, spaces to hyphens."""
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+
+def test_document_links_resolve():
+    """Every relative link of the README and docs names a file that exists, and an anchor its headings make."""
+    anchors = {p: {_github_anchor(h) for h in re.findall(r"^#+\s+(.*)$", p.read_text(encoding="utf-8"), re.M)}
+               for p in _markdown_files()}
+    broken = []
+    for page in anchors:
+        for link in re.findall(r"\]\(([^)\s]+)\)", page.read_text(encoding="utf-8")):
+            if link.startswith(("http://", "https://", "mailto:")):
+                continue
+            path, _, anchor = link.partition("#")
+            target = (page.parent / path).resolve() if path else page
+            if not target.exists():
+                broken.append(f"{page.relative_to(REPO)}: {link} (no such file)")
+            elif anchor and target.suffix == ".md" and anchor not in anchors.get(target, set()):
+                broken.append(f"{page.relative_to(REPO)}: {link} (no such heading)")
+    assert not broken, "\n".join(broken)
