@@ -272,7 +272,7 @@ def test_train_killed_three_times_resumes_bit_identical(tmp_path):
     progress.append(_epochs_done(killed))
     assert progress == [every, 2 * every, epochs], progress
     assert not (killed / "summary.json").exists() and not (killed / "recording.rrd").exists()
-    run_dance(["train", "--resume", killed], tmp_path)
+    run_in_process(["train", "--resume", killed])
     assert not [p for p in killed.rglob(TEMP_PREFIX + "*")]
 
     names = sorted(p.relative_to(whole).as_posix() for p in whole.rglob("*") if p.is_file())
