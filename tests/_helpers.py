@@ -1,5 +1,5 @@
 """Small helpers shared by several test files (a NumPy Elman network, checkpoint progress,
-`dance` subprocesses that run this checkout, YMCA angles made by the real stages)."""
+`dance` in this process and as subprocesses that run this checkout, YMCA angles made by the real stages)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,10 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from click.testing import CliRunner
 from conftest import REPO
 
+from dance.cli import main
 from imitation.architecture import FWD, INV, RP
 from imitation.networks import NetShape, n_params
 from imitation.targets import Targets
@@ -56,6 +58,12 @@ def weight_offsets(spec) -> dict:
             offs[i, kind] = off
             off += n_params(shapes[kind])
     return offs
+
+
+def cli(*args) -> tuple[int, str]:
+    """`dance ARGS` in this process: exit code and stderr."""
+    result = CliRunner().invoke(main, [str(a) for a in args])
+    return result.exit_code, result.stderr
 
 
 def dance_command(*args: str) -> list[str]:

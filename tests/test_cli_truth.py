@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _helpers import dance_command, dance_env
+from _helpers import cli, dance_command, dance_env
 from click.testing import CliRunner
 
 from dance.cli import main
@@ -37,12 +37,6 @@ from imitation.trainer import train, train_experiment
 
 RAW_YMCA = Path(__file__).resolve().parents[1] / "data" / "raw" / "ymca.tsv"
 KS = ["train", "ks", "--epochs", "30", "--set", "run.checkpoint_every=10", "--detail-every", "10"]
-
-
-def cli(*args) -> tuple[int, str]:
-    """`dance ARGS` in this process: exit code and stderr."""
-    result = CliRunner().invoke(main, [str(a) for a in args])
-    return result.exit_code, result.stderr
 
 
 #: the notice of the very first training of an install (numba compiles, then caches on disk)

@@ -35,7 +35,7 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
-from _helpers import dance_command, dance_env
+from _helpers import cli, dance_command, dance_env
 from _helpers import epochs_done as _epochs_done
 
 from dance.core.files import TEMP_PREFIX
@@ -78,12 +78,8 @@ def run_dance(args: list[str], cwd: Path, kill_at: str | None = None) -> None:
 def run_in_process(args: list) -> None:
     """`dance ARGS` to the end in this process (the kills need processes of their own; the run after
     them does not, and saves a process start)."""
-    from click.testing import CliRunner
-
-    from dance.cli import main
-
-    out = CliRunner().invoke(main, [str(a) for a in args])
-    assert out.exit_code == 0, out.output[-2000:]
+    code, stderr = cli(*args)
+    assert code == 0, stderr[-2000:]
 
 
 def without_created(path: Path) -> dict:

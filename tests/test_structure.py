@@ -126,11 +126,11 @@ def _github_anchor(heading: str) -> str:
 
 def test_document_links_resolve():
     """Every relative link of the README and docs names a file that exists, and an anchor its headings make."""
-    anchors = {p: {_github_anchor(h) for h in re.findall(r"^#+\s+(.*)$", p.read_text(encoding="utf-8"), re.M)}
-               for p in _markdown_files()}
+    texts = {p: p.read_text(encoding="utf-8") for p in _markdown_files()}
+    anchors = {p: {_github_anchor(h) for h in re.findall(r"^#+\s+(.*)$", text, re.M)} for p, text in texts.items()}
     broken = []
-    for page in anchors:
-        for link in re.findall(r"\]\(([^)\s]+)\)", page.read_text(encoding="utf-8")):
+    for page, text in texts.items():
+        for link in re.findall(r"\]\(([^)\s]+)\)", text):
             if link.startswith(("http://", "https://", "mailto:")):
                 continue
             path, _, anchor = link.partition("#")
