@@ -270,7 +270,9 @@ def recognize_command(run_dir: Path, target: Path | None, shuffle_seed: int | No
     posture, its forward model predicts where that leads, and an online filter turns the
     errors into responsibilities. Writes recognition.csv, recognition.json (NMI, boundary
     F1, switch latency, and the same for the simple baseline: the movement of the nearest
-    trained posture) and recognition.rrd.
+    trained posture; and the skill behind it: each movement performed by each module in
+    turn, feedforward and without the label, and whether its owner performs it best) and
+    recognition.rrd.
     """
     from imitation.recognition import RecognitionSettings
     from imitation.recognize import recognize

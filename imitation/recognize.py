@@ -22,7 +22,10 @@ Outputs, written together and atomically (``RUN_DIR`` or ``out``), the JSON last
                       stands for the true movement), the settings and the epoch of the
                       weights (``trained_epochs``), and ``baseline``: the same numbers for
                       the simple baseline a reviewer would try first — the movement of the
-                      nearest trained posture, filtered with α at every step (``imitation.posture_baseline``)
+                      nearest trained posture, filtered with α at every step (``imitation.posture_baseline``),
+                      and ``skill``: each movement performed by each module in turn, feedforward
+                      and without the label — whether its owner performs it best, the skill the
+                      models' recognition can find (``imitation.skill``)
 """
 
 from __future__ import annotations
@@ -44,6 +47,7 @@ from .posture_baseline import VELOCITY_WEIGHT, nearest_posture_movements
 from .recognition import DEFAULT_SETTINGS, RecognitionSettings, filter_responsibilities, switching_probabilities
 from .recording import module_color, movement_palette, robot_drawings
 from .rundir import RunDir
+from .skill import movement_skill
 from .targets import Targets, read_angles_csv
 from .trainer import load_run
 
@@ -74,8 +78,22 @@ class Recognition:
             f"  baseline, the nearest trained posture's movement: NMI {_number(b['nmi_winner_context'])}; "
             f"boundary F1 {_number(b['boundary_f1'])}; median switch latency {_number(b['switch_latency_steps'])} steps; "
             f"steps recognised {_number(b['share_correct'])}",
+            *_skill_lines(r.get("skill")),
             f"  wrote {self.dir}/ ({CSV}, {JSON}" + (f", {RRD})" if r["files"]["recording"] else ")"),
         ]
+
+
+def _skill_lines(skill: dict | None) -> list[str]:
+    """recognition.json's ``skill`` in a line, and one per movement another module performs better."""
+    if skill is None:
+        return []
+    lines = [f"  skill, each movement by each module (feedforward, no label): its owner performs "
+             f"{skill['owner_best']} of {len(skill['movements'])} best"]
+    for name, owner, best, errors in zip(skill["movements"], skill["owner"], skill["best_module"], skill["tracking_deg"]):
+        if best != owner:
+            lines.append(f"    {name}: module {best} {errors[best]:.2f} deg against its owner's (module {owner}) "
+                         f"{errors[owner]:.2f} deg")
+    return lines
 
 
 def _number(v) -> str:
@@ -303,6 +321,7 @@ def recognize(run_dir: str | Path, target: str | Path | None = None, shuffle_see
     assignment = run.files.training_assignment() or {}
     stands_for = {m: label for label, m in assignment.items()}  # module → the movement it won in training
     report = _report(run, demo, lam, baseline, baseline_named, assignment, stands_for, settings, rrd)
+    report["skill"] = movement_skill(run.imitator, demo, assignment)
     folder = Path(out) if out is not None else run.files.path
     with OutputSet(folder) as files:
         files.write_bytes(CSV, _csv_bytes(demo, lam, alpha, baseline_named, stands_for))

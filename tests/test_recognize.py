@@ -25,6 +25,7 @@ from imitation.recognition import (
     switching_probabilities,
 )
 from imitation.recognize import APPLICATION_ID, recognize, switch_latencies
+from imitation.skill import movement_skill
 from imitation.trainer import load_run, train
 
 
@@ -121,6 +122,39 @@ def test_no_context_mode_acts_on_the_recognised_priors(ks_run):
     log = imitator.imitate("no_context")
     np.testing.assert_array_equal(log.p, prior)
     assert not np.array_equal(imitator.imitate("feedback").p, prior)
+
+
+def _net_size(net) -> int:
+    _, n_in, n_hid, n_out = (int(v) for v in net[:4])
+    return n_hid * n_in + n_hid * n_hid + n_hid + n_out * n_hid + n_out
+
+
+def test_skill_is_each_module_performing_each_movement(ks_run, tmp_path):
+    """recognition.json's skill: each K performed by each module; the weights decide who performs."""
+    run = load_run(ks_run)
+    skill = json.loads((recognize(ks_run, out=tmp_path, rrd=False).dir / "recognition.json").read_text())["skill"]
+    owners = run.files.training_assignment()
+    assert skill["movements"] == ["left K", "right K"] and skill["owner"] == [owners["left K"], owners["right K"]]
+    errors = np.array(skill["tracking_deg"])
+    assert errors.shape == (2, 2) and skill["best_module"] == list(errors.argmin(axis=1))
+    # the modules split both label and skill here: each owner performs its K at least twice as well as the other
+    assert skill["owner_best"] == 2
+    for row, owner in zip(errors, skill["owner"]):
+        assert row[1 - owner] > 2 * row[owner]
+    # given the left K owner's forward and inverse models and direct weights, the other module performs as it does
+    imitator, spec = run.imitator, run.imitator.spec
+    nets, a = spec.net_table(), owners["left K"]
+    b = 1 - a
+    for kind in (0, 1):  # forward, inverse
+        src, dst = nets[3 * a + kind], nets[3 * b + kind]
+        size = _net_size(src)
+        imitator.weights[dst[0]:dst[0] + size] = imitator.weights[src[0]:src[0] + size]
+    j, skip = spec.n_joints, spec.skip_offset
+    imitator.weights[skip + b * j:skip + (b + 1) * j] = imitator.weights[skip + a * j:skip + (a + 1) * j]
+    copied = np.array(movement_skill(imitator, run.targets, owners)["tracking_deg"])
+    np.testing.assert_allclose(copied[:, a], copied[:, b], rtol=1e-9)
+    np.testing.assert_allclose(copied[0], errors[0, a], rtol=1e-9)  # the left K as its owner performed it
+    assert movement_skill(imitator, run.targets, {"jump": 0}) is None  # no movement with an owner
 
 
 def test_filter_follows_the_evidence_with_a_switch_penalty():
