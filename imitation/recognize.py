@@ -240,7 +240,24 @@ def _about(report: dict) -> str:
         f"{_number(r['baseline']['boundary_f1'])}, latency {_number(r['baseline']['switch_latency_steps'])} steps.",
         "The robot is the demonstrator, coloured by the module the architecture recognises from its own "
         "inverse and forward models (no context given).",
+        *_skill_table(r.get("skill")),
     ])
+
+
+def _skill_table(skill: dict | None) -> list[str]:
+    """recognition.json's ``skill`` as a Markdown table: each movement's owner named, its best in bold."""
+    if skill is None:
+        return []
+    n = len(skill["tracking_deg"][0])
+    rows = [f"**Skill**: each movement performed by each module, feedforward and without the label (mean tracking "
+            f"error, °; the best in bold): its owner performs {skill['owner_best']} of "
+            f"{len(skill['movements'])} best.",
+            "| movement | " + " | ".join(f"module {i}" for i in range(n)) + " |",
+            "|---|" + "---|" * n]
+    for name, owner, best, errors in zip(skill["movements"], skill["owner"], skill["best_module"], skill["tracking_deg"]):
+        cells = [(f"**{e:.2f}**" if i == best else f"{e:.2f}") + (" (owner)" if i == owner else "") for i, e in enumerate(errors)]
+        rows.append(f"| {name} | " + " | ".join(cells) + " |")
+    return [rows[0], "\n".join(rows[1:])]
 
 
 def _write_recording(path: Path, run, demo: Targets, lam: np.ndarray, evidence: np.ndarray, alpha: np.ndarray,

@@ -24,7 +24,7 @@ from imitation.recognition import (
     running_median,
     switching_probabilities,
 )
-from imitation.recognize import APPLICATION_ID, recognize, switch_latencies
+from imitation.recognize import APPLICATION_ID, _about, recognize, switch_latencies
 from imitation.skill import movement_skill
 from imitation.trainer import load_run, train
 
@@ -132,7 +132,10 @@ def _net_size(net) -> int:
 def test_skill_is_each_module_performing_each_movement(ks_run, tmp_path):
     """recognition.json's skill: each K performed by each module; the weights decide who performs."""
     run = load_run(ks_run)
-    skill = json.loads((recognize(ks_run, out=tmp_path, rrd=False).dir / "recognition.json").read_text())["skill"]
+    report = json.loads((recognize(ks_run, out=tmp_path, rrd=False).dir / "recognition.json").read_text())
+    skill = report["skill"]
+    about = _about(report)  # the recording's text: the same numbers as a table, each movement's owner named
+    assert about.count("(owner)") == 2 and "| left K |" in about and "| right K |" in about
     owners = run.files.training_assignment()
     assert skill["movements"] == ["left K", "right K"] and skill["owner"] == [owners["left K"], owners["right K"]]
     errors = np.array(skill["tracking_deg"])
