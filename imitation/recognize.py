@@ -336,6 +336,10 @@ def recognize(run_dir: str | Path, target: str | Path | None = None, shuffle_see
     baseline = nearest_posture_movements(run.imitator.robot.scale, run.targets, demo, settings.switch_prob)
     baseline_named = np.array(run.targets.labels, dtype=object)[baseline]
     assignment = run.files.training_assignment() or {}
+    outside = {name: m for name, m in assignment.items() if not 0 <= m < run.spec.n_modules}
+    if outside:
+        raise InputError(run.files.summary, f"context_assignment names modules the run does not have ({run.spec.n_modules} "
+                                            f"modules): {outside}")
     stands_for = {m: label for label, m in assignment.items()}  # module → the movement it won in training
     report = _report(run, demo, lam, baseline, baseline_named, assignment, stands_for, settings, rrd)
     report["skill"] = movement_skill(run.imitator, demo, assignment)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 
 import numpy as np
@@ -240,6 +241,16 @@ def test_bad_targets_and_options_are_one_line(ks_run, tmp_path):
         assert code == 2, stderr
         lines = stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("error:") and message in lines[0], stderr
+    assert not (tmp_path / "o").exists()
+    # a summary.json whose assignment names a module the run does not have: the file and the place
+    broken = tmp_path / "broken"
+    shutil.copytree(ks_run, broken)
+    summary = json.loads((broken / "summary.json").read_text())
+    summary["context_assignment"]["left K"] = 9
+    (broken / "summary.json").write_text(json.dumps(summary))
+    result = CliRunner().invoke(main, ["recognize", str(broken), "--out", str(tmp_path / "o")])
+    lines = result.stderr.strip().splitlines()
+    assert result.exit_code == 2 and len(lines) == 1 and "summary.json" in lines[0] and "context_assignment" in lines[0]
     assert not (tmp_path / "o").exists()
 
 
