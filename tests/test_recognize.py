@@ -9,12 +9,14 @@ import subprocess
 import numpy as np
 import pandas as pd
 import pytest
-from _helpers import dance_command, dance_env
+from _helpers import dance_command, dance_env, weight_offsets
 from click.testing import CliRunner
 from rerun.chunk import RrdReader
 
 from dance.cli import main
+from imitation.architecture import FWD, INV
 from imitation.config import load_config
+from imitation.networks import n_params
 from imitation.posture_baseline import VELOCITY_WEIGHT, nearest_posture_responsibilities
 from imitation.recognition import (
     RecognitionSettings,
@@ -125,11 +127,6 @@ def test_no_context_mode_acts_on_the_recognised_priors(ks_run):
     assert not np.array_equal(imitator.imitate("feedback").p, prior)
 
 
-def _net_size(net) -> int:
-    _, n_in, n_hid, n_out = (int(v) for v in net[:4])
-    return n_hid * n_in + n_hid * n_hid + n_hid + n_out * n_hid + n_out
-
-
 def test_skill_is_each_module_performing_each_movement(ks_run, tmp_path):
     """recognition.json's skill: each K performed by each module; the weights decide who performs."""
     run = load_run(ks_run)
@@ -147,12 +144,11 @@ def test_skill_is_each_module_performing_each_movement(ks_run, tmp_path):
         assert row[1 - owner] > 2 * row[owner]
     # given the left K owner's forward and inverse models and direct weights, the other module performs as it does
     imitator, spec = run.imitator, run.imitator.spec
-    nets, a = spec.net_table(), owners["left K"]
+    offsets, a = weight_offsets(spec), owners["left K"]
     b = 1 - a
-    for kind in (0, 1):  # forward, inverse
-        src, dst = nets[3 * a + kind], nets[3 * b + kind]
-        size = _net_size(src)
-        imitator.weights[dst[0]:dst[0] + size] = imitator.weights[src[0]:src[0] + size]
+    for kind, shape in ((FWD, spec.forward), (INV, spec.inverse)):
+        size = n_params(shape)
+        imitator.weights[offsets[b, kind]:offsets[b, kind] + size] = imitator.weights[offsets[a, kind]:offsets[a, kind] + size]
     j, skip = spec.n_joints, spec.skip_offset
     imitator.weights[skip + b * j:skip + (b + 1) * j] = imitator.weights[skip + a * j:skip + (a + 1) * j]
     copied = np.array(movement_skill(imitator, run.targets, owners)["tracking_deg"])
