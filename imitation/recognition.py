@@ -16,6 +16,18 @@ confident where both fit, in size and in direction:
 demonstrator's velocity). Each network runs along the demonstration with its Elman
 memory, as it runs in an epoch.
 
+Why the memories start settled: in training every epoch starts with the memories cleared
+(zeros), and only the first movement's module learns from the steps that follow, so any
+other module's models, started from zeros, fit the first steps badly whatever it sees —
+a demonstration that begins with another movement (the trained ones reordered) began with
+the first trained movement's module for 2–3 steps and then a switch no movement made. So
+before the first step every module watches the demonstrator hold its first posture d_0
+(the inverse model given [d_0, d_0], its change input 0; the forward model the command it
+proposes) until its memories stop changing (at most ``SETTLE_STEPS`` steps; the shipped
+runs settle within 26–89): each module starts from its own memory of standing at d_0, which
+depends on the posture, not on the trained order. A demonstration that begins with a hold
+is watched the same with or without it.
+
 Why the direction: a module's models predict the typical motion of its movement, and a
 movement starts slower than that — in the first step of a movement the incoming module
 predicts 7–70 times the demonstrator's displacement (the trained order of Ks, cheerleader,
@@ -84,11 +96,17 @@ import numpy as np
 
 from .networks import add_directs, elman_forward, largest_layer
 
-__all__ = ["DEFAULT_SETTINGS", "RecognitionSettings", "demonstration_motion", "filter_log_evidence", "filter_responsibilities",
+__all__ = ["DEFAULT_SETTINGS", "SETTLE_STEPS", "RecognitionSettings", "demonstration_motion", "filter_log_evidence", "filter_responsibilities",
            "group_evidence", "module_evidence", "running_median", "switching_probabilities"]
 
 #: added to the errors before the power law, so a perfect prediction stays finite
 _EPS = 1e-12
+
+#: the most steps of the first posture held that settle the memories (module docstring)
+SETTLE_STEPS = 1000
+
+#: settled: no hidden unit moves by more than this in one step of the hold
+_SETTLED = 1e-12
 
 
 @dataclass(frozen=True)
@@ -156,6 +174,26 @@ def _evidence(w, nets, memory, output_gain, demo, span, dt, fwd_sq, inv_sq, fwd_
         hi = np.zeros(nets[ki, 2])
         hf_new = np.empty(nets[kf, 2])
         hi_new = np.empty(nets[ki, 2])
+        for _ in range(SETTLE_STEPS if memory[0] or memory[1] else 0):  # the memories settled on d_0 held
+            for j in range(nj):
+                x[j] = demo[0, j]
+                x[nj + j] = 0.5 if change else demo[0, j]  # the change input of no change: 0 rad/s
+            elman_forward(w, nets[ki, 0], nets[ki, 1], nets[ki, 2], nets[ki, 3], x, hi, hi_new, y)
+            add_directs(w, skip, i, shared, x, nj, y, nj)
+            for j in range(nj):
+                x[nj + j] = y[j]
+            elman_forward(w, nets[kf, 0], nets[kf, 1], nets[kf, 2], nets[kf, 3], x, hf, hf_new, y)
+            moved = 0.0
+            if memory[1]:
+                for h in range(hi.shape[0]):
+                    moved = max(moved, abs(hi_new[h] - hi[h]))
+                    hi[h] = hi_new[h]
+            if memory[0]:
+                for h in range(hf.shape[0]):
+                    moved = max(moved, abs(hf_new[h] - hf[h]))
+                    hf[h] = hf_new[h]
+            if moved <= _SETTLED:
+                break
         for t in range(steps):
             for j in range(nj):
                 x[j] = demo[t, j]

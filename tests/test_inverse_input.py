@@ -58,10 +58,11 @@ def test_recognition_gives_the_inverse_models_the_same_input():
     results = []
     for change in (True, False):
         sq = [np.zeros((STEPS, 2, 1)) for _ in range(4)]  # one group of both joints
-        _evidence(imitator.weights, nets, np.array([True, True]), spec.output_gain, demo, span, DT, *sq, change, 1.0, -1,
+        # networks without memory, so that step 0 has a cleared context (with memory they settle first)
+        _evidence(imitator.weights, nets, np.array([False, False]), spec.output_gain, demo, span, DT, *sq, change, 1.0, -1,
                   np.zeros(2, dtype=np.int64), -1)
         results.append(sq[1])  # the inverse models' squared errors
-        # step 0 of module 0 by hand (memories start cleared)
+        # step 0 of module 0 by hand
         second = ((demo[1] - demo[0]) * span / DT / spec.output_gain + 1) / 2 if change else demo[1]
         h, y = np.empty(n_hid), np.empty(n_out)
         elman_forward(imitator.weights, off, n_in, n_hid, n_out, np.concatenate([demo[0], second]), np.zeros(n_hid), h, y)
@@ -96,8 +97,8 @@ def test_recognition_uses_the_inverse_models_direct_weights():
     demo = np.vstack([imitator.robot.scale(targets.initial)[None, :], imitator.robot.scale(targets.angles)])
     span, nets = imitator._plant.span, spec.net_table()
     sq = {s: [np.zeros((STEPS, spec.n_modules, 1)) for _ in range(4)] for s in (skip, -1)}  # one group
-    for s, out in sq.items():
-        _evidence(imitator.weights, nets, np.array([True, True]), spec.output_gain, demo, span, DT, *out, True, 1.0, s,
+    for s, out in sq.items():  # without memory: step 0 has a cleared context
+        _evidence(imitator.weights, nets, np.array([False, False]), spec.output_gain, demo, span, DT, *out, True, 1.0, s,
                   np.zeros(demo.shape[1], dtype=np.int64), -1)
     off, n_in, n_hid, n_out = nets[INV]
     second = ((demo[1] - demo[0]) * span / DT / spec.output_gain + 1) / 2

@@ -19,6 +19,7 @@ from imitation.config import load_config
 from imitation.networks import n_params
 from imitation.posture_baseline import VELOCITY_WEIGHT, nearest_posture_responsibilities
 from imitation.recognition import (
+    SETTLE_STEPS,
     RecognitionSettings,
     demonstration_motion,
     filter_log_evidence,
@@ -88,7 +89,8 @@ def test_evidence_weighs_each_error_by_its_direction(ks_run):
     """module_evidence equals the module docstring's equations, transcribed in NumPy.
 
     The demonstration holds its first posture for three steps: there the displacement has
-    no direction, the factor is 1 and ρ does not count the step.
+    no direction, the factor is 1 and ρ does not count the step. The memories start settled on
+    that posture held, so the three steps change nothing after them (cleared memories did).
     """
     imitator = load_run(ks_run).imitator
     robot, nets, gain = imitator.robot, imitator.spec.net_table(), imitator.spec.output_gain
@@ -100,6 +102,13 @@ def test_evidence_weighs_each_error_by_its_direction(ks_run):
     size, cosine = np.zeros((2, steps, n)), np.full((2, steps, n), np.nan)
     for i in range(n):
         h_f, h_i = np.zeros(nets[3 * i, 2]), np.zeros(nets[3 * i + 1, 2])
+        for _ in range(SETTLE_STEPS):  # the memories settled on the first posture held
+            new_i, y = _elman(imitator.weights, nets[3 * i + 1], np.r_[demo[0], demo[0]], h_i)
+            new_f, _ = _elman(imitator.weights, nets[3 * i], np.r_[demo[0], y], h_f)
+            moved = max(np.abs(new_i - h_i).max(), np.abs(new_f - h_f).max())
+            h_i, h_f = new_i, new_f
+            if moved <= 1e-12:
+                break
         for t in range(steps):
             h_i, y = _elman(imitator.weights, nets[3 * i + 1], np.r_[demo[t], demo[t + 1]], h_i)
             h_f, x_hat = _elman(imitator.weights, nets[3 * i], np.r_[demo[t], y], h_f)
@@ -117,6 +126,10 @@ def test_evidence_weighs_each_error_by_its_direction(ks_run):
         expected = size[k] * (1 - np.nan_to_num(cosine[k])) ** (2 * rho[:, None])
         np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-300)
         np.testing.assert_allclose(got[:3], size[k, :3], rtol=1e-12)  # the hold: no direction, the size alone
+    # settled memories: a hold before the demonstration changes nothing that follows it
+    plain = module_evidence(imitator.weights, nets, gain, demo[3:], span, dt)
+    for got, alone in zip((fwd, inv), plain):
+        np.testing.assert_allclose(got[3:], alone, rtol=1e-6)
 
 
 def test_no_context_mode_acts_on_the_recognised_priors(ks_run):
