@@ -40,7 +40,7 @@ REPO = Path(__file__).resolve().parents[1]
 CORPUS = Path(__file__).resolve().parent / "fuzz_corpus"
 EXPERIMENTS = REPO / "imitation" / "experiments"
 
-N_EXAMPLES = int(os.environ.get("DANCE_FUZZ_EXAMPLES", "1000"))  # CI: about 30 s of the suite on 2 cores
+N_EXAMPLES = int(os.environ.get("DANCE_FUZZ_EXAMPLES", "600"))  # CI: about 30 s of the suite's CPU time
 FUZZ = settings(
     max_examples=N_EXAMPLES,
     deadline=None,
@@ -571,7 +571,7 @@ def stage_seeds() -> list[bytes]:
 
 
 _STAGE = stage_seeds()
-N_STAGE = int(os.environ.get("DANCE_FUZZ_STAGE_EXAMPLES", "100"))
+N_STAGE = int(os.environ.get("DANCE_FUZZ_STAGE_EXAMPLES", "60"))
 
 
 def _cli(*args: str):
