@@ -24,7 +24,9 @@ from dance.core.errors import InputError, os_reason
 os.environ.setdefault("RUST_LOG", "off")
 
 # lazy imports: each command imports its stage inside its function, a measured start-up reason: `dance --help`
-# takes 0.1 s, importing every stage 2.4 s (numba, MuJoCo, Rerun, matplotlib).
+# takes 0.1 s, importing every stage 2.4 s (numba, MuJoCo, Rerun, matplotlib). Before that import each command
+# checks its input with the stage's own cheap check (capture_kind, resolve_markers_arg, read_experiment,
+# RunDir.require), so that a wrong name or path is refused in a fraction of a second, not after the imports.
 
 
 class _Group(click.Group):
@@ -117,6 +119,9 @@ def ingest(raw: Path, out_dir: Path, name: str | None, max_gap: float, unlabelle
     and what is still missing; the subjects found) and OUT/NAME.ingest.rrd (open with
     `dance view NAME`).
     """
+    from mocap.formats import capture_kind
+
+    capture_kind(raw)
     from mocap.cleaning import DEFAULT_UNLABELLED
     from mocap.ingest import ingest as run_ingest
 
@@ -178,6 +183,10 @@ def angles(target: str | None, spec: str | None, rate: float, lowpass: float | N
     step, one column per robot joint in radians, context), NAME.angles.json (spec, rates,
     filter, ranges, gaps) and NAME.angles.rrd (open with `rerun`).
     """
+    from mocap.recordings import resolve_markers_arg
+
+    if target is not None:
+        resolve_markers_arg(target)
     from mocap.angles import convert
 
     _echo_summary(convert(target, out_dir=out_dir, spec=spec, rate=rate, lowpass=lowpass, decimate=decimate,
@@ -233,6 +242,10 @@ def train(experiment: str | None, epochs: int | None, seed: int | None, out: Pat
     epochs/*.parquet, recording.rrd (open with `dance view RUN_DIR`) and summary.json.
     With --spawn or --connect URL the same recording streams to a viewer as it learns.
     """
+    from imitation.experiments import read_experiment
+
+    if experiment is not None and resume_dir is None:
+        read_experiment(experiment)
     from dance.core.rrd import Sink
     from imitation.trainer import train_experiment
 
@@ -274,6 +287,7 @@ def recognize_command(run_dir: Path, target: Path | None, shuffle_seed: int | No
     turn, feedforward and without the label, and whether its owner performs it best) and
     recognition.rrd.
     """
+    _require_run_dir(run_dir)
     from imitation.recognition import RecognitionSettings
     from imitation.recognize import recognize
 
@@ -297,6 +311,7 @@ def compose_command(run_dir: Path, groups: str, out: Path | None) -> None:
     no_context and no_context_feedforward, beside the zero-lag P controller and the
     feedback controller alone with its best K. Writes composites.csv and composites.json.
     """
+    _require_run_dir(run_dir)
     from imitation.composite import compose
 
     _echo_summary(compose(run_dir, groups, out).summary_lines())
@@ -319,6 +334,7 @@ def analyze(run_dir: Path, epoch: str, fmt: str, transient: int) -> None:
     attractors_E_moduleK (hidden-node pairs), plus figures.json. Prints H1-H3 (value,
     threshold, holds) from summary.json and, when present, eval.json.
     """
+    _require_run_dir(run_dir)
     from imitation.analysis import analyze as run_analysis
 
     _echo_summary(run_analysis(run_dir, epoch=epoch, fmt=fmt, transient=transient).summary_lines())
@@ -344,6 +360,7 @@ def run_command(run_dir: Path, epochs: int, shuffle_movements: bool, seed: int |
     movement order, recognition, the test modes, the inverse models' loop gain per joint),
     eval/epoch_eval.parquet and eval.rrd (open with `rerun`).
     """
+    _require_run_dir(run_dir)
     from imitation.evaluate import evaluate
 
     _echo_summary(evaluate(run_dir, epochs=epochs, shuffle=shuffle_movements, seed=seed, rrd=not no_rrd).summary_lines())
@@ -364,6 +381,7 @@ def video(run_dir: Path, epoch: str, out: Path | None, size: str) -> None:
     below λ of every module over the movements. Rendered off-screen by MuJoCo (EGL, or
     OSMesa where EGL is missing; MUJOCO_GL=osmesa forces it), encoded as H.264.
     """
+    _require_run_dir(run_dir)
     from imitation.video import make_video
 
     _echo_summary(make_video(run_dir, epoch=epoch, out=out, size=size).summary_lines())
@@ -401,6 +419,9 @@ def compare(experiment: str, variants: str, seeds: int, epochs: int | None, out:
     module assignment of every seed, links to the runs' figures). Rerunning the same
     command skips finished runs and resumes killed ones.
     """
+    from imitation.experiments import read_experiment
+
+    read_experiment(experiment)
     from imitation.compare import compare as run_compare
 
     _echo_summary(run_compare(experiment, variants, seeds, epochs=epochs, out=out, sets=sets, jobs=jobs,
@@ -492,6 +513,13 @@ def evolve(experiment: str | None, experiment_option: str | None, budget: int, p
                              rrd=rrd).summary_lines())
 
 
+def _require_run_dir(run_dir: Path) -> None:
+    """Refuse a folder that is not a run directory before the stage that reads it is imported."""
+    from imitation.rundir import RunDir
+
+    RunDir(run_dir).require()
+
+
 def _experiments(argument: str | None, option: str | None) -> str:
     if (argument is None) == (option is None):
         raise InputError("EXPERIMENT", "give the experiments either as the argument or as --experiment, once")
@@ -512,6 +540,9 @@ def export(target: str, fmt: str, out: Path | None) -> None:
     back by `dance ingest` it gives the same markers, frames and rate within the format's
     precision.
     """
+    from mocap.recordings import resolve_markers_arg
+
+    resolve_markers_arg(target)
     from mocap.export import export_markers
 
     _echo_summary(export_markers(target, fmt, out).summary_lines())

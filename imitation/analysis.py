@@ -166,9 +166,7 @@ def resolve_epoch(run_dir: str | Path, epoch: str | int | None = "last") -> tupl
         When ``run_dir`` is not a run directory, or the epoch has no detail file (the
         message lists those that have one).
     """
-    run = RunDir(run_dir)
-    if not run.is_run_dir():
-        raise InputError(run.path, "not a run directory (no config.toml; make one with `dance train`)")
+    run = RunDir(run_dir).require()
     files = run.detail_files()
     available = ", ".join(str(e) for e in files) or "none"
     evaluated = run.eval_detail

@@ -23,14 +23,13 @@ import math
 import tomllib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
-from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn, get_args, get_origin
 
 import numpy as np
 
 from dance.core.errors import InputError
-from dance.core.tomlfile import find_line, parse_toml, read_text_file
+from dance.core.tomlfile import find_line, parse_toml
 from dance.core.typed_toml import FieldError, Meta, Wording, describe, load, meta, toml_fields
 from sim.joints import JOINT_NAMES, joint
 from sim.robot import RobotConfig
@@ -45,6 +44,7 @@ from .architecture import (
     VARIANTS,
     ArchitectureSpec,
 )
+from .experiments import experiment_names, read_experiment
 from .metrics import HypothesisThresholds, change_points
 from .networks import parse_shape
 
@@ -432,30 +432,6 @@ _SECTIONS = {"robot": RobotSection, "targets": TargetsSection, "architecture": A
 # ---------------------------------------------------------------------------- loading
 
 
-def experiment_names() -> list[str]:
-    """The experiments shipped in ``imitation/experiments``.
-
-    Returns
-    -------
-    list[str]
-        Their names, sorted.
-    """
-    folder = resources.files("imitation.experiments")
-    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
-
-
-def _read_source(name_or_path: str | Path) -> tuple[str, str, str]:
-    """(label for errors, TOML text, default experiment name) of a name or a file."""
-    text_path = Path(name_or_path)
-    if str(name_or_path).endswith(".toml") or text_path.exists():
-        return str(text_path), read_text_file(text_path, "config file"), text_path.stem
-    names = experiment_names()
-    if str(name_or_path) not in names:
-        raise InputError(None, f"unknown experiment {str(name_or_path)!r}; experiments are: {', '.join(names)} (or a CONFIG.toml)")
-    resource = resources.files("imitation.experiments") / f"{name_or_path}.toml"
-    return f"imitation/experiments/{name_or_path}.toml", resource.read_text(encoding="utf-8"), str(name_or_path)
-
-
 def load_config(
     name_or_path: str | Path,
     overrides: Sequence[str] = (),
@@ -486,7 +462,7 @@ def load_config(
         Anything wrong: the file and line, or ``--set`` / ``options`` for a problem the
         overrides make.
     """
-    label, text, stem = _read_source(name_or_path)
+    label, text, stem = read_experiment(name_or_path)
     data = {"experiment": stem, **parse_toml(text, label)}
     config = _from_data(data, label, text)
     options = {key: value for key, value in run_options.items() if value is not None}

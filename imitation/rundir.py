@@ -31,13 +31,15 @@ import zipfile
 from collections.abc import Callable
 from dataclasses import MISSING, asdict, dataclass, field, fields, is_dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from dance.core.errors import InputError
 from dance.core.files import TEMP_PREFIX, OutputSet, atomic_write_json
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = [
     "CurriculumBlock",
@@ -495,6 +497,16 @@ class RunDir:
         """Whether the folder has a config.toml (what makes it a run directory)."""
         return self.path.is_dir() and self.config.exists()
 
+    def require(self) -> RunDir:
+        """This run directory, or ``InputError`` where the folder is none (it has no config.toml).
+
+        Cheap (no file is read), so that the command line refuses a wrong RUN_DIR before it
+        imports the stage that reads it.
+        """
+        if not self.is_run_dir():
+            raise InputError(self.path, "not a run directory (no config.toml; make one with `dance train`)")
+        return self
+
     def detail(self, epoch: int) -> Path:
         """The detail file of a training epoch.
 
@@ -613,6 +625,8 @@ class RunDir:
         """
         if not self.metrics.exists():
             raise InputError(self.metrics, "no metrics yet (the run has not reached its first checkpoint)")
+        import pandas as pd  # lazy import: RunDir.require serves the command line before any stage is imported
+
         return pd.read_csv(self.metrics)
 
     def read_timing(self) -> Timing:

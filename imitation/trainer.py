@@ -337,9 +337,7 @@ def load_run(run_dir: str | Path) -> Run:
         When the folder has no config.toml, or the checkpoint is missing, damaged or does
         not fit the config.
     """
-    files = RunDir(run_dir)
-    if not files.config.exists():
-        raise InputError(files.path, "not a run directory (no config.toml)")
+    files = RunDir(run_dir).require()
     config = load_config(files.config)
     z = _read_checkpoint(files)
     targets = Targets(

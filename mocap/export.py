@@ -18,11 +18,11 @@ from pathlib import Path
 from dance.core.errors import InputError
 from dance.core.files import OutputSet
 
-from .angles import resolve_markers_arg
 from .formats import SUPPORTED_EXTENSIONS, write_qtm_tsv
 from .formats.c3d_write import write_c3d
 from .formats.trc_write import write_trc
 from .markers import MarkerTable, read_markers
+from .recordings import resolve_markers_arg
 
 __all__ = ["EXPORT_FORMATS", "ExportResult", "export_markers"]
 

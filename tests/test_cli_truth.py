@@ -282,3 +282,33 @@ def test_a_read_only_install_still_caches_its_kernels(read_only_fs, monkeypatch)
     monkeypatch.setitem(sys.modules, "ro_kernel", module)
     spec.loader.exec_module(module)  # without a writable cache folder numba refuses cache=True here
     assert module.thrice(np.int64(2)) == 6 and compiled_on_disk(module.thrice)
+
+
+_REFUSE_BEFORE_IMPORTS = r"""
+import json, sys
+from dance.cli import main
+cases = json.loads(sys.argv[1])
+codes = [main.main(args, standalone_mode=False) for args in cases]
+heavy = sorted(m for m in ("scipy", "rerun", "numba", "mujoco", "matplotlib", "pandas") if m in sys.modules)
+print(json.dumps({"codes": codes, "heavy": heavy}))
+"""
+
+
+def test_wrong_inputs_are_refused_before_the_stage_is_imported(tmp_path):
+    """A wrong name or path is refused by the stage's own cheap check (one line, exit 2) before the
+    command imports SciPy, Rerun, Numba, MuJoCo, matplotlib or pandas: a fraction of a second, not
+    the 2–3 s those imports take. One subprocess, so that no other test's imports count."""
+    missing = tmp_path / "missing"
+    cases = [["ingest", str(missing / "walk.c3d")], ["ingest", str(Path(__file__))],
+             ["angles", "no-such-recording"], ["export", "no-such-recording", "--format", "trc"],
+             ["train", "no-such-experiment"], ["train", str(missing / "mine.toml")],
+             ["compare", "no-such-experiment", "--variants", "anneal"],
+             *([command, str(tmp_path)] for command in ("run", "recognize", "analyze", "video", "compose"))]
+    done = subprocess.run([sys.executable, "-c", _REFUSE_BEFORE_IMPORTS, json.dumps(cases)], capture_output=True,
+                          text=True, env=dance_env(), cwd=tmp_path, timeout=60)
+    report = json.loads(done.stdout)
+    errors = done.stderr.splitlines()
+    assert report["codes"] == [2] * len(cases)
+    assert len(errors) == len(cases) and all(line.startswith("error: ") for line in errors), errors
+    assert "unknown file type .py" in errors[1] and "not a run directory" in errors[-1]
+    assert report["heavy"] == [], f"imported before the input was checked: {report['heavy']}"

@@ -21,6 +21,7 @@ from dance.core.files import OutputSet, safe_name
 from sim.joints import joint as robot_joint
 
 from ..markers import Event, MarkerTable, marker_names, read_markers
+from ..recordings import recording_name, resolve_markers_arg
 from ..resample import METHODS, Resampler, finite_runs
 from .compute import AngleSeries, angle_series, context_column, target_frame
 from .contexts import MovementSegment, read_segments, segment_column
@@ -391,10 +392,6 @@ def _stats(values: np.ndarray) -> dict:
 # ---------------------------------------------------------------------------------------
 # Which recordings to convert
 # ---------------------------------------------------------------------------------------
-def _recording_name(markers_path: Path) -> str:
-    return markers_path.name.removesuffix(".parquet").removesuffix(".markers")
-
-
 def pending_recordings(processed_dir: str | Path, out_dir: str | Path | None = None) -> tuple[list[Path], list[Path]]:
     """The markers files of a folder whose angles are missing or older than the markers.
 
@@ -421,50 +418,13 @@ def pending_recordings(processed_dir: str | Path, out_dir: str | Path | None = N
         raise InputError(processed_dir, "no such folder (run `dance ingest RAW` first)")
     todo, done = [], []
     for m in sorted(processed_dir.glob("*.markers.parquet")):
-        report = Path(out_dir or processed_dir) / f"{_recording_name(m)}.angles.json"
-        csv = report.with_name(f"{_recording_name(m)}.angles.csv")
+        report = Path(out_dir or processed_dir) / f"{recording_name(m)}.angles.json"
+        csv = report.with_name(f"{recording_name(m)}.angles.csv")
         if report.exists() and csv.exists() and report.stat().st_mtime >= m.stat().st_mtime:
             done.append(m)
         else:
             todo.append(m)
     return todo, done
-
-
-def resolve_markers_arg(arg: str, processed_dir: str | Path = "data/processed") -> Path:
-    """The markers file a command-line TARGET means.
-
-    Parameters
-    ----------
-    arg
-        A NAME (``processed_dir/NAME.markers.parquet``) or a path to a markers Parquet file.
-    processed_dir
-        Where NAMEs are looked up.
-
-    Returns
-    -------
-    Path
-
-    Raises
-    ------
-    InputError
-        No such file or name (the names there are listed).
-    """
-    processed_dir = Path(processed_dir)
-    p = Path(arg)
-    if p.suffix == ".parquet" or p.is_file():
-        if not p.exists():
-            raise InputError(p, "no such markers file")
-        return p
-    if Path(arg).name != arg or arg in (".", ".."):  # "../x", "a/b": a path, not a name
-        raise InputError(p, "is not a recording name (a NAME has no folders: it stands for "
-                         f"{processed_dir}/NAME.markers.parquet) nor a markers file; give the path of a "
-                         "NAME.markers.parquet file instead")
-    candidate = processed_dir / f"{arg}.markers.parquet"
-    if candidate.exists():
-        return candidate
-    have = sorted(_recording_name(m) for m in processed_dir.glob("*.markers.parquet")) if processed_dir.is_dir() else []
-    raise InputError(candidate, f"no processed recording named {arg!r} "
-                     + (f"(have: {', '.join(have)})" if have else "(none yet: run `dance ingest RAW` first)"))
 
 
 @dataclass
@@ -479,12 +439,12 @@ class Conversion:
         """What was done, as lines to print (``dance angles``)."""
         if self.processed_dir is None:
             return [line for r in self.results for line in r.summary_lines()]
-        done = ", ".join(_recording_name(m) for m in self.up_to_date)
+        done = ", ".join(recording_name(m) for m in self.up_to_date)
         if not self.results:
             return [f"all {len(self.up_to_date)} recording(s) in {self.processed_dir} are up to date ({done}); "
                     "nothing to do"]
         lines = [f"converting {len(self.results)} recording(s) in {self.processed_dir}: "
-                 + ", ".join(_recording_name(r.markers_path) for r in self.results) + (f" (up to date: {done})" if done else "")]
+                 + ", ".join(recording_name(r.markers_path) for r in self.results) + (f" (up to date: {done})" if done else "")]
         return lines + [line for r in self.results for line in r.summary_lines()]
 
 

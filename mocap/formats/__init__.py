@@ -31,6 +31,7 @@ from .trc import read_trc
 __all__ = [
     "MISSING_STYLES",
     "SUPPORTED_EXTENSIONS",
+    "capture_kind",
     "read_c3d",
     "read_qtm_tsv",
     "read_recording",
@@ -67,8 +68,7 @@ def read_recording(path: str | os.PathLike, subject: str | None = None) -> Marke
         reader refuses it.
     """
     path = Path(path)
-    check_readable_file(path)
-    kind = SUPPORTED_EXTENSIONS.get(path.suffix.lower())
+    kind = capture_kind(path)
     if kind == "qtm-tsv":
         if subject is not None:
             raise InputError(path, f"no subject {subject!r} to pick: a QTM TSV export holds one capture's markers")
@@ -79,7 +79,42 @@ def read_recording(path: str | os.PathLike, subject: str | None = None) -> Marke
         if subject is not None:
             raise InputError(path, f"no subject {subject!r} to pick: a TRC file holds one set of markers")
         return read_trc(path)
-    shown = path.suffix or "(none)"
-    raise InputError(
-        path, f"unknown file type {shown}: supported are .tsv or .txt (QTM TSV 3D export), .c3d and .trc"
-    )
+    raise AssertionError(kind)  # capture_kind returns one of SUPPORTED_EXTENSIONS' kinds
+
+
+def capture_kind(path: str | os.PathLike) -> str:
+    """The format of a capture file by its extension, once it is known to be readable.
+
+    Cheap (no reader runs), so that ``dance ingest`` refuses a wrong RAW before it imports
+    the cleaning stages.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The capture file.
+
+    Returns
+    -------
+    str
+        ``"qtm-tsv"``, ``"c3d"`` or ``"trc"`` (the values of ``SUPPORTED_EXTENSIONS``).
+
+    Raises
+    ------
+    InputError
+        If the file is missing, a folder or unreadable, or its extension is none of
+        ``SUPPORTED_EXTENSIONS``.
+
+    Examples
+    --------
+    >>> capture_kind("data/raw/nexus_treadmill_gait.c3d")
+    'c3d'
+    """
+    path = Path(path)
+    check_readable_file(path)
+    kind = SUPPORTED_EXTENSIONS.get(path.suffix.lower())
+    if kind is None:
+        shown = path.suffix or "(none)"
+        raise InputError(
+            path, f"unknown file type {shown}: supported are .tsv or .txt (QTM TSV 3D export), .c3d and .trc"
+        )
+    return kind
