@@ -146,6 +146,13 @@ def test_read_an_opensim_trc_in_metres(tmp_path):
     assert t.meta["warnings"] == ["1 rows end before their last markers; those markers are missing there"]
 
 
+def test_trc_first_line_may_use_spaces(tmp_path):
+    """OpenSim splits the PathFileType line on spaces as well as tabs (the other lines on tabs)."""
+    path = tmp_path / "walk.trc"
+    path.write_text(OPENSIM_TRC.replace("PathFileType\t4\t(X/Y/Z)\twalk.trc", "PathFileType  4 (X/Y/Z) C:\\my walks\\walk.trc"))
+    assert read_recording(path).names == ["R.ASIS", "L.ASIS"]
+
+
 @pytest.mark.parametrize("line, replacement, message", [
     (1, "PathFile\t4", "walk.trc:1: not a TRC file: the first line does not start with PathFileType"),
     (3, "0\t60\t4\t2\tm\t60\t10\t4", "walk.trc:3: DataRate '0' is not a rate"),

@@ -133,7 +133,7 @@ def _cells(line: str) -> list[str]:
 
 def _header_values(path: Path, lines: list[str]) -> dict[str, str]:
     """The keys of line 2 with the values of line 3, after checking line 1."""
-    first = _cells(lines[0])
+    first = lines[0].split()  # spaces or tabs, as OpenSim's TRCFileAdapter reads this line (its path may hold spaces)
     if not first or first[0] != "PathFileType":
         raise InputError(path, "not a TRC file: the first line does not start with PathFileType", line=1)
     if len(lines) < 3:
