@@ -146,6 +146,22 @@ def test_read_an_opensim_trc_in_metres(tmp_path):
     assert t.meta["warnings"] == ["1 rows end before their last markers; those markers are missing there"]
 
 
+def test_trc_frames_a_file_skips_are_missing_samples(tmp_path):
+    """Frame# 10, 11, 14, 15: the system dropped frames 12 and 13, so they are missing, and the
+    times stay where the Time column puts them."""
+    path = tmp_path / "walk.trc"
+    path.write_text(OPENSIM_TRC.replace("12\t0.183333", "14\t0.216667").replace("13\t0.200000", "15\t0.233333"))
+    t = read_recording(path)
+    assert t.n_frames == 6 and t.first_frame == 10 and t.time_start == 0.15
+    np.testing.assert_allclose(t.positions[[0, 5], 0], [[100, 200, 300], [400, 500, 600]])
+    assert np.isnan(t.positions[2:4]).all()
+    assert t.meta["warnings"][0] == "Frame# skips 2 frames (the first after frame 11); they are missing samples"
+    assert not any("NumFrames" in w or "Time column" in w for w in t.meta["warnings"])
+    path.write_text(OPENSIM_TRC.replace("12\t0.183333", "11\t0.183333"))  # a frame twice: rows kept in turn
+    t = read_recording(path)
+    assert t.n_frames == 4 and "frames are taken as evenly spaced" in t.meta["warnings"][0]
+
+
 def test_trc_first_line_may_use_spaces(tmp_path):
     """OpenSim splits the PathFileType line on spaces as well as tabs (the other lines on tabs)."""
     path = tmp_path / "walk.trc"

@@ -56,7 +56,7 @@ def read_trc(path: str | os.PathLike) -> MarkerTable:
         Positions converted to mm from the file's Units; missing samples (empty cells,
         ``NaN``, or any coordinate of a sample missing) are NaN. The frame numbers and
         time of the first frame come from its ``Frame#`` and ``Time`` columns, the rate
-        from DataRate. ``meta`` holds the header values and a ``warnings`` list.
+        from DataRate; frames that ``Frame#`` skips (dropped by the system) are missing rows. ``meta`` holds the header values and a ``warnings`` list.
 
     Raises
     ------
@@ -73,6 +73,8 @@ def read_trc(path: str | os.PathLike) -> MarkerTable:
     names = _marker_names(path, lines)
     _check_axis_labels(path, lines, len(names))
     frames, times, positions, short_rows = _data_rows(path, lines, names, scale)
+    n_rows = len(frames)
+    frames, times, positions = _placed_by_frame(frames, times, positions, warn)
     n_frames = len(frames)
 
     if "Units" not in header:
@@ -83,10 +85,8 @@ def read_trc(path: str | os.PathLike) -> MarkerTable:
     if declared is not None and declared != str(len(names)):
         warn.append(f"NumMarkers is {declared} but the file names {len(names)} markers; using the names")
     declared = header.get("NumFrames")
-    if declared is not None and declared != str(n_frames):
-        warn.append(f"NumFrames is {declared} but the file has {n_frames} data rows; using the rows")
-    if n_frames > 1 and not np.all(np.diff(frames) == 1):
-        warn.append("Frame# numbers are not consecutive; frames are taken as evenly spaced")
+    if declared is not None and declared not in (str(n_rows), str(n_frames)):
+        warn.append(f"NumFrames is {declared} but the file has {n_rows} data rows; using the rows")
     if n_frames > 1:
         span, expected = float(times[-1] - times[0]), (n_frames - 1) / frequency
         if abs(span - expected) > max(2.0 / frequency, 1e-3 * expected):
@@ -104,6 +104,31 @@ def read_trc(path: str | os.PathLike) -> MarkerTable:
         format="trc",
         meta={"header": header, "units": header.get("Units"), "warnings": warn},
     )
+
+
+def _placed_by_frame(frames: np.ndarray, times: np.ndarray, positions: np.ndarray,
+                     warn: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rows put at their Frame#: frames a file skips (dropped by the system) become missing rows.
+
+    Only where Frame# rises at every row and the frames skipped are few (at most three times
+    the rows, so a damaged number cannot ask for a huge table); otherwise the rows are taken
+    as consecutive frames, with a warning.
+    """
+    if len(frames) < 2 or np.all(np.diff(frames) == 1):
+        return frames, times, positions
+    span = int(frames[-1] - frames[0]) + 1
+    if not np.all(np.diff(frames) > 0) or span > 4 * len(frames):
+        warn.append("Frame# numbers are not consecutive; frames are taken as evenly spaced")
+        return frames, times, positions
+    at = (frames - frames[0]).astype(np.int64)
+    placed = np.full((span, *positions.shape[1:]), np.nan)
+    placed[at] = positions
+    every = np.arange(frames[0], frames[-1] + 1, dtype=frames.dtype)
+    spaced = np.interp(every, frames, times)  # the Time column's clock, read across the skipped frames
+    first_skip = int(frames[np.argmax(np.diff(frames) > 1)])
+    warn.append(f"Frame# skips {span - len(frames)} frames (the first after frame {first_skip}); "
+                "they are missing samples")
+    return every, spaced, placed
 
 
 def _text_lines(path: Path) -> tuple[list[str], list[str]]:
