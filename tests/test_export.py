@@ -171,6 +171,8 @@ def test_trc_first_line_may_use_spaces(tmp_path):
 
 @pytest.mark.parametrize("line, replacement, message", [
     (1, "PathFile\t4", "walk.trc:1: not a TRC file: the first line does not start with PathFileType"),
+    (2, "DataRate CameraRate NumFrames NumMarkers Units", "walk.trc:2: line 2 is separated by spaces; a TRC file's "
+        "fields are separated by tabs"),
     (3, "0\t60\t4\t2\tm\t60\t10\t4", "walk.trc:3: DataRate '0' is not a rate"),
     (3, "60\t60\t4\t2\tinch\t60\t10\t4", "walk.trc:3: unknown Units 'inch'"),
     (4, "Time\tFrame#\tA", "walk.trc:4: line 4 must start with the columns Frame# and Time"),

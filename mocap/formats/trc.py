@@ -165,6 +165,8 @@ def _header_values(path: Path, lines: list[str]) -> dict[str, str]:
         raise InputError(path, "truncated TRC header: no DataRate line", line=len(lines))
     keys, values = _cells(lines[1]), _cells(lines[2])
     if "DataRate" not in keys and "CameraRate" not in keys:
+        if "\t" not in lines[1] and any(k in lines[1].split() for k in ("DataRate", "CameraRate")):
+            raise InputError(path, "line 2 is separated by spaces; a TRC file's fields are separated by tabs", line=2)
         raise InputError(path, "not a TRC file: line 2 names neither DataRate nor CameraRate", line=2)
     if len(values) < len(keys):
         raise InputError(path, f"line 3 has {len(values)} values for the {len(keys)} names of line 2", line=3)
