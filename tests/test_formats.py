@@ -190,6 +190,14 @@ def test_trailing_tab_on_some_rows_only(tmp_path):
     np.testing.assert_array_equal(t.positions[1, 1], [4, 5, 6])
 
 
+def test_a_6d_export_is_named_as_such(tmp_path):
+    """QTM's 6DOF export (rigid bodies, DATA_INCLUDED 6D) has no markers: the error says what it is."""
+    path = write_lines(tmp_path / "bat_6d.tsv", ["NO_OF_FRAMES\t1", "FREQUENCY\t100", "DATA_INCLUDED\t6D",
+                                                  "BODY_NAMES\tbat", "1\t0.0\t1\t2\t3\t0\t0\t0"])
+    with pytest.raises(InputError, match=r"bat_6d.tsv: a QTM 6D export \(DATA_INCLUDED 6D\), not 3D"):
+        read_qtm_tsv(path)
+
+
 def test_unknown_header_keys_are_kept(tmp_path):
     path = write_lines(tmp_path / "u.tsv", ["FREQUENCY\t120.5", "CUSTOM_KEY\tsome\tvalue", "MARKER_NAMES\tA",
                                             "1\t2\t3"])

@@ -118,6 +118,10 @@ def read_header(fh: BinaryIO, path: Path, bom: bool) -> QtmHeader:
     if h.data_line == 0:  # reached the end of the file inside the header
         h.data_offset, h.data_line = fh.tell(), line_no + 1
     if h.names is None:
+        included = str(h.meta.get("DATA_INCLUDED", "")).strip()
+        if included and included.upper() != "3D":
+            raise InputError(path, f"a QTM {included} export (DATA_INCLUDED {included}), not 3D: export the 3D "
+                             "trajectories (the TSV with MARKER_NAMES) instead")
         raise InputError(path, "not a QTM TSV 3D export (no MARKER_NAMES line in the header)")
     h.n_header_lines = h.data_line - 1
     _check_marker_names(h, path)
