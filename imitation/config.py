@@ -287,7 +287,8 @@ class TargetsSection:
     ``source``: "ks" / "cheerleader" (scripted on the simulated robot, ``targets.py``) or
     "angles" (a joint-angle CSV of the capture pipeline at ``path``, produced from the raw
     capture ``raw``, with the movement segments ``segments`` where given, when missing).
-    Relative paths are relative to the working directory.
+    Relative paths are relative to the working directory (where the shipped experiments' paths
+    start); one missing there but present beside a CONFIG.toml is named in the error.
     """
 
     source: str = field(default="ks", metadata=meta(choices=TARGET_SOURCES))

@@ -260,6 +260,17 @@ def _missing_angles(path: Path, raw: str, segments: str = "") -> InputError:
     return InputError(path, f"joint-angle file not found; make it with `{ingest}` then `{angles}`")
 
 
+def _beside_config(path: Path, source: str) -> Path | None:
+    """The file a relative ``path`` names beside the config file it came from, where that differs
+    from the working directory and has it (a user who ran `dance train` from another folder)."""
+    config_file = Path(source.removesuffix(" with --set"))
+    if path.is_absolute() or not config_file.is_file():
+        return None
+    candidate = (config_file.parent / path).resolve()
+    same_folder = candidate.parent == (Path.cwd() / path).resolve().parent
+    return candidate if candidate.exists() and not same_folder else None
+
+
 def load_targets(config, robot: Robot | None = None) -> Targets:
     """The targets of a config: a script run on the robot, or a captured angles CSV.
 
@@ -289,6 +300,11 @@ def load_targets(config, robot: Robot | None = None) -> Targets:
     else:
         path = Path(t.path)
         if not path.exists():
+            beside = _beside_config(path, config.source)
+            if beside is not None:
+                raise InputError(path, f"no such file in the working directory ({Path.cwd()}), which relative paths "
+                                 f"are read from; the config's folder has it: run from {beside.parent}, or set "
+                                 f"targets.path = \"{beside}\"")
             raise _missing_angles(path, t.raw, t.segments)
         targets = read_angles_csv(path, config.robot.active)
     return replace(targets, signal=t.context)

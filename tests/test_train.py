@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
-from _helpers import make_ymca_angles
+from _helpers import cli, make_ymca_angles
 from click.testing import CliRunner
 
 from dance.cli import main
@@ -141,6 +141,26 @@ def test_ymca_angles_csv_errors(tmp_path):
                               f"`dance ingest data/raw/ymca.tsv --name none --out {tmp_path}` then "
                               f"`dance angles {tmp_path / 'none.markers.parquet'}`")
     assert not (tmp_path / "run").exists()
+
+
+def test_a_relative_targets_path_found_beside_the_config_says_so(tmp_path, monkeypatch):
+    """Relative paths are read from the working directory; a user who runs `dance train` on their
+    config from another folder is told where the file is and the two ways to point at it."""
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    csv = _angles_csv(mine / "a.angles.csv")
+    config = mine / "my.toml"
+    config.write_text(REPO.joinpath("imitation/experiments/ymca.toml").read_text().replace(
+        'path = "data/processed/ymca.angles.csv"', 'path = "a.angles.csv"'))
+    (tmp_path / "elsewhere").mkdir()
+    monkeypatch.chdir(tmp_path / "elsewhere")
+    code, err = cli("train", config, "--epochs", "1", "--out", tmp_path / "run")
+    assert code == 2 and err == (f"error: a.angles.csv: no such file in the working directory ({tmp_path / 'elsewhere'}), "
+                                 "which relative paths are read from; the config's folder has it: run from "
+                                 f"{mine}, or set targets.path = \"{csv}\"\n")
+    assert not (tmp_path / "run").exists()
+    monkeypatch.chdir(mine)
+    assert load_targets(load_config(config)).angles.shape[0] > 0
 
 
 def test_train_ymca_runs_no_other_stage(tmp_path, monkeypatch):
