@@ -87,6 +87,7 @@ def main() -> None:
       dance compose RUN_DIR       movements superposed, one limb each: one λ per limb vs one for the body
       dance video RUN_DIR         demonstrator and imitator side by side as MP4
       dance compare EXPERIMENT    variants x seeds, with a report
+      dance scorecard EXPERIMENT  do the modules earn their keep? issue 13's targets against their baselines
       dance sweep EXPERIMENT      a grid of settings x seeds on Ray, with a report
       dance evolve EXPERIMENT     CMA-ES over the settings on Ray, with a report
       dance robot                 sweep every robot joint (a check of axes and limits)
@@ -427,6 +428,41 @@ def compare(experiment: str, variants: str, seeds: int, epochs: int | None, out:
     _echo_summary(run_compare(experiment, variants, seeds, epochs=epochs, out=out, sets=sets, jobs=jobs,
                               address=address, rrd=not no_rrd, figures=not no_figures,
                               baselines=baselines).summary_lines())
+
+
+@main.command("scorecard")
+@click.argument("experiment", metavar="EXPERIMENT|CONFIG.toml")
+@click.option("--seeds", type=click.IntRange(min=1), default=5, show_default=True, metavar="N",
+              help="Seeds 0 ... N-1 of every item.")
+@click.option("--epochs", type=click.IntRange(min=1), default=None, metavar="E",
+              help="Epochs of every run  [default: the experiment's]")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None, metavar="DIR",
+              help="Folder for runs/, recognition/, scorecard.md and scorecard.json  [default: scorecard/<experiment>]")
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
+              help="Override a config value of every run by its dotted key (repeatable).")
+@click.option("--jobs", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Trainings at once (Ray tasks; a local Ray instance gets this many CPUs).")
+@click.option("--address", default=None, metavar="HOST:PORT",
+              help="Run on an existing Ray cluster (its head's address; see docs/search.md)  [default: local]")
+def scorecard_command(experiment: str, seeds: int, epochs: int | None, out: Path | None, sets: tuple[str, ...],
+                      jobs: int, address: str | None) -> None:
+    """Do the modules earn their keep on this dance? Issue 13's targets, each beside its baseline.
+
+    Trains five items x N seeds as one `dance compare` (the experiment; one module of the
+    same size; both learnt one movement after another; the experiment given a constant
+    context), watches every modules run with no label in the trained order and reordered,
+    and scores: recognition NMI >= 0.8, boundary F1 >= 0.6, latency <= 3 steps (the nearest
+    trained posture beside them); forgetting <= 0.5 x one module's; reordered tracking with
+    the feedback off <= one module's; the control's NMI < 0.3 in every seed. Writes
+    DIR/scorecard.md and scorecard.json (and compare.csv, report.md); a rerun resumes.
+    """
+    from imitation.experiments import read_experiment
+
+    read_experiment(experiment)
+    from imitation.scorecard import scorecard
+
+    _echo_summary(scorecard(experiment, seeds=seeds, epochs=epochs, out=out, sets=sets, jobs=jobs,
+                            address=address).summary_lines())
 
 
 def _search_options(f):

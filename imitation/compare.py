@@ -52,6 +52,7 @@ from dance.core.files import atomic_write_text, safe_name
 from .analysis import analyze, overview_figures
 from .architecture import VARIANT_SCHEMES, VARIANTS
 from .config import _SECTIONS, ExperimentConfig, load_config, resolve
+from .curriculum import run_config
 from .engine import RaySession, check_same_settings, make_task, run_state, run_tasks
 from .metrics import FEEDBACK_GAINS, p_controller_angles, tuned_feedback
 from .networks import parse_shape
@@ -308,7 +309,7 @@ def controller_baselines(experiment: str, sets: Sequence[str] = ()) -> list[dict
 
 def _expected_config(experiment: str, run: RunSpec, epochs: int | None) -> ExperimentConfig:
     config = load_config(experiment, run.settings, epochs=epochs, seed=run.seed)
-    return resolve(config, load_targets(config))
+    return run_config(config, load_targets(config))
 
 
 def _run_all(experiment: str, todo: list[tuple[RunSpec, Path]], out: Path, epochs: int | None, jobs: int,

@@ -37,12 +37,13 @@ import numpy as np
 from dance.core.errors import InputError
 
 from .architecture import Imitator
+from .config import ExperimentConfig, resolve, resolve_curriculum
 from .metrics import epoch_mode_numbers
 from .rundir import CurriculumBlock, CurriculumMovement, CurriculumReport
 from .targets import Targets
 
 __all__ = ["FORGETTING_MODES", "Curriculum", "composite_targets", "curriculum_report", "epoch_order",
-           "movement_errors", "movement_order", "movement_segments", "reorder_targets"]
+           "movement_errors", "movement_order", "movement_segments", "reorder_targets", "run_config"]
 
 #: The test modes (``architecture.TEST_MODES``) each movement is measured in.
 FORGETTING_MODES = ("feedback", "feedforward")
@@ -71,6 +72,33 @@ def movement_segments(context: np.ndarray) -> list[tuple[int, int, int]]:
     starts = np.concatenate([[0], cuts]).astype(int)
     ends = np.concatenate([cuts, [context.size]]).astype(int)
     return [(int(s), int(e), int(context[s])) for s, e in zip(starts, ends)]
+
+
+def run_config(config: ExperimentConfig, targets: Targets) -> ExperimentConfig:
+    """The config a run of ``targets`` has, as its config.toml says: derived values filled in.
+
+    ``config.resolve`` (network sizes, "auto" values), then for the ``sequential`` curriculum
+    its epochs per movement (``config.resolve_curriculum``, from the targets' movements). What
+    ``dance train`` writes, and what a search compares an existing run directory against.
+
+    Parameters
+    ----------
+    config
+        A loaded config.
+    targets
+        The targets it imitates.
+
+    Returns
+    -------
+    ExperimentConfig
+        Resolved.
+
+    Raises
+    ------
+    InputError
+        When the config does not fit the targets.
+    """
+    return resolve_curriculum(resolve(config, targets), len(movement_segments(targets.context)))
 
 
 def reorder_targets(targets: Targets, order: list[int]) -> Targets:

@@ -34,7 +34,8 @@ from pathlib import Path
 from dance.core.errors import InputError
 from dance.core.files import atomic_write_text, safe_name
 
-from .config import ExperimentConfig, load_config, resolve
+from .config import ExperimentConfig, load_config
+from .curriculum import run_config
 from .engine import RaySession, RunOutcome, RunTask, check_same_settings, make_task, run_tasks
 from .rundir import RunDir, flatten_summary
 from .search_config import SearchConfig, load_search, run_fitness
@@ -261,7 +262,7 @@ def prepare_runs(runs: Sequence[SweepRun], out: Path, epochs: int | None) -> Non
 
 def _resolved(config: ExperimentConfig, targets: Targets) -> ExperimentConfig:
     try:
-        return resolve(config, targets)
+        return run_config(config, targets)
     except InputError:  # a config the run itself will fail on: nothing to compare
         return config
 

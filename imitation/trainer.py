@@ -65,7 +65,7 @@ from sim.robot import Robot
 
 from .architecture import FWD, INV, RP, ArchitectureSpec, EpochLog, Imitator, epoch_sigma, run_epoch
 from .babble import babble
-from .config import ExperimentConfig, architecture_spec, load_config, resolve, resolve_curriculum, to_toml
+from .config import ExperimentConfig, architecture_spec, load_config, to_toml
 from .curriculum import (
     FORGETTING_MODES,
     Curriculum,
@@ -74,6 +74,7 @@ from .curriculum import (
     movement_order,
     movement_segments,
     reorder_targets,
+    run_config,
 )
 from .metrics import boundary_f1, detail_hypotheses, epoch_mode_numbers, nmi, tuned_feedback, tuned_ratio
 from .posture_baseline import nearest_posture_movements
@@ -434,9 +435,7 @@ def train(
     """
     robot = _robot_for(config)
     targets = load_targets(config, robot)
-    config = resolve(config, targets)
-    n_movements = len(movement_segments(targets.context))
-    config = resolve_curriculum(config, n_movements)
+    config = run_config(config, targets)
     spec = architecture_spec(config, targets)
     given_empty = out is not None and Path(out).is_dir()
     files = _new_run_dir(Path(out) if out is not None else None, config, Path(base_dir))
@@ -452,7 +451,7 @@ def train(
         baseline = _feedback_only_mae(imitator)
         metrics = np.zeros((config.run.epochs, len(metric_columns(spec.n_modules)) - 1))
         run = Run(files.path, config, spec, targets, imitator, 0, metrics, baseline,
-                  block_errors=_block_errors(n_movements) if config.run.curriculum == "sequential" else None)
+                  block_errors=_block_errors(len(movement_segments(targets.context))) if config.run.curriculum == "sequential" else None)
         timing = Timing(datetime.now(UTC).isoformat(timespec="seconds"), 0.0)
         _write_checkpoint(run, timing)
     except BaseException:
@@ -495,7 +494,7 @@ def new_imitator(config: ExperimentConfig) -> Imitator:
     """
     robot = _robot_for(config)
     targets = load_targets(config, robot)
-    config = resolve_curriculum(resolve(config, targets), len(movement_segments(targets.context)))
+    config = run_config(config, targets)
     spec = architecture_spec(config, targets)
     return Imitator(spec, robot, targets, spec.init_weights(config.run.seed))
 
