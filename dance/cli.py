@@ -440,12 +440,16 @@ def compare(experiment: str, variants: str, seeds: int, epochs: int | None, out:
               help="Folder for runs/, recognition/, scorecard.md and scorecard.json  [default: scorecard/<experiment>]")
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
               help="Override a config value of every run by its dotted key (repeatable).")
+@click.option("--performance", "performances", multiple=True, type=click.Path(dir_okay=False, path_type=Path),
+              metavar="FILE.angles.csv",
+              help="Another performance of the same dance (`dance angles` over the same joints and movement names), "
+                   "watched by every run with no label (repeatable).")
 @click.option("--jobs", type=click.IntRange(min=1), default=1, show_default=True,
               help="Trainings at once (Ray tasks; a local Ray instance gets this many CPUs).")
 @click.option("--address", default=None, metavar="HOST:PORT",
               help="Run on an existing Ray cluster (its head's address; see docs/search.md)  [default: local]")
 def scorecard_command(experiment: str, seeds: int, epochs: int | None, out: Path | None, sets: tuple[str, ...],
-                      jobs: int, address: str | None) -> None:
+                      performances: tuple[Path, ...], jobs: int, address: str | None) -> None:
     """Do the modules earn their keep on this dance? Issue 13's targets, each beside its baseline.
 
     Trains five items x N seeds as one `dance compare` (the experiment; one module of the
@@ -453,7 +457,8 @@ def scorecard_command(experiment: str, seeds: int, epochs: int | None, out: Path
     context), watches every modules run with no label in the trained order and reordered,
     and scores: recognition NMI >= 0.8, boundary F1 >= 0.6, latency <= 3 steps (the nearest
     trained posture beside them); forgetting <= 0.5 x one module's; reordered tracking with
-    the feedback off <= one module's; the control's NMI < 0.3 in every seed. Writes
+    the feedback off <= one module's; the control's NMI < 0.3 in every seed. With
+    --performance, the same recognition cells on each other performance. Writes
     DIR/scorecard.md and scorecard.json (and compare.csv, report.md); a rerun resumes.
     """
     from imitation.experiments import read_experiment
@@ -461,8 +466,8 @@ def scorecard_command(experiment: str, seeds: int, epochs: int | None, out: Path
     read_experiment(experiment)
     from imitation.scorecard import scorecard
 
-    _echo_summary(scorecard(experiment, seeds=seeds, epochs=epochs, out=out, sets=sets, jobs=jobs,
-                            address=address).summary_lines())
+    _echo_summary(scorecard(experiment, seeds=seeds, epochs=epochs, out=out, sets=sets, performances=performances,
+                            jobs=jobs, address=address).summary_lines())
 
 
 def _search_options(f):

@@ -50,7 +50,7 @@ from .compare import RUNS, CompareResult, compare, one_module_item
 from .config import load_config
 from .recognition import DEFAULT_SETTINGS
 from .recognize import recognize
-from .targets import load_targets
+from .targets import load_targets, read_angles_csv
 
 __all__ = ["THRESHOLDS", "Cell", "ScorecardResult", "scorecard", "scorecard_items"]
 
@@ -136,8 +136,8 @@ def scorecard_items(experiment: str, sets: Sequence[str] = ()) -> dict[str, str]
 
 
 def scorecard(experiment: str, *, seeds: int = 5, epochs: int | None = None, out: str | Path | None = None,
-              sets: Sequence[str] = (), jobs: int = 1, address: str | None = None,
-              progress: bool = True) -> ScorecardResult:
+              sets: Sequence[str] = (), performances: Sequence[str | Path] = (), jobs: int = 1,
+              address: str | None = None, progress: bool = True) -> ScorecardResult:
     """`dance scorecard`: train the five items, watch the modules' runs, score the targets.
 
     Parameters
@@ -152,6 +152,10 @@ def scorecard(experiment: str, *, seeds: int = 5, epochs: int | None = None, out
         The folder (default ``scorecard/<experiment>``).
     sets
         ``KEY=VALUE`` overrides of every run.
+    performances
+        Joint-angle CSVs of other performances of the same dance (``dance angles`` over the
+        experiment's joints, the same movement names): every modules run watches each with no
+        label, a test neither it nor the nearest-posture baseline can look up.
     jobs
         Trainings at once (Ray tasks).
     address
@@ -167,11 +171,16 @@ def scorecard(experiment: str, *, seeds: int = 5, epochs: int | None = None, out
     Raises
     ------
     InputError
-        For bad arguments, targets of one movement, or failed runs (``compare``'s errors).
+        For bad arguments, targets of one movement, a performance that does not fit the
+        experiment's joints, or failed runs (``compare``'s errors).
     """
     if seeds < 1:
         raise InputError("--seeds", f"must be at least 1, got {seeds}")
     items = scorecard_items(experiment, sets)
+    joints = tuple(load_config(experiment, sets).robot.active)
+    performances = [Path(f) for f in performances]
+    for performance in performances:  # before any training: a wrong file ends the command at once
+        read_angles_csv(performance, joints)
     out = Path(out) if out is not None else Path("scorecard") / safe_name(Path(experiment).stem, "experiment")
     result = compare(experiment, ",".join(items.values()), seeds, epochs=epochs, out=out, sets=sets, jobs=jobs,
                      address=address, rrd=False, figures=False, progress=progress)
@@ -179,10 +188,11 @@ def scorecard(experiment: str, *, seeds: int = 5, epochs: int | None = None, out
     for row in result.rows:
         by_item.setdefault(row["item"], []).append(row)
     rows = {role: sorted(by_item.get(item, []), key=lambda r: r["seed"]) for role, item in items.items()}
-    watched = _watch(out, [_run_name(items["modules"], s) for s in range(seeds)], progress)
+    watched = _watch(out, [_run_name(items["modules"], s) for s in range(seeds)], performances, progress)
     cells = _cells(rows, watched)
     report = {"experiment": experiment, "seeds": seeds, "items": items, "thresholds": THRESHOLDS,
-              "reorder_seed": REORDER_SEED, "cells": [c.__dict__ for c in cells]}
+              "reorder_seed": REORDER_SEED, "performances": [str(f) for f in performances],
+              "cells": [c.__dict__ for c in cells]}
     atomic_write_text(out / "scorecard.json", json.dumps(report, indent=2, ensure_ascii=False) + "\n")
     atomic_write_text(out / "scorecard.md", _markdown(experiment, seeds, items, cells))
     return ScorecardResult(out, result, cells)
@@ -195,15 +205,18 @@ def _run_name(item: str, seed: int) -> str:
     return f"{safe_name(item, 'variant item')}-s{seed}"
 
 
-def _watch(out: Path, run_names: list[str], progress: bool) -> dict[str, list[dict]]:
-    """recognition.json of every run, trained order and reordered (``recognition/<run>/<order>``)."""
-    found: dict[str, list[dict]] = {"trained": [], "reordered": []}
-    jobs = [(name, order) for name in run_names for order in found]
-    for name, order in tqdm(jobs, desc="recognising", unit="run", disable=not progress, leave=False):
-        shuffle = REORDER_SEED if order == "reordered" else None
-        rec = recognize(out / RUNS / name, None, shuffle, out / "recognition" / name / order, DEFAULT_SETTINGS,
+def _watch(out: Path, run_names: list[str], performances: list[Path], progress: bool) -> dict[str, list[dict]]:
+    """recognition.json of every run: the trained order, reordered and each other performance
+    (``recognition/<run>/trained``, ``…/reordered``, ``…/performance-K``)."""
+    demos = {"trained": ("trained", None, None), "reordered": ("reordered", None, REORDER_SEED)}
+    demos.update({f"performance {k}: {f}": (f"performance-{k}", f, None) for k, f in enumerate(performances, 1)})
+    found: dict[str, list[dict]] = {what: [] for what in demos}
+    jobs = [(name, what) for name in run_names for what in demos]
+    for name, what in tqdm(jobs, desc="recognising", unit="recognition", disable=not progress, leave=False):
+        folder, target, shuffle = demos[what]
+        rec = recognize(out / RUNS / name, target, shuffle, out / "recognition" / name / folder, DEFAULT_SETTINGS,
                         rrd=False)
-        found[order].append(rec.report)
+        found[what].append(rec.report)
     return found
 
 

@@ -9,7 +9,9 @@ import pytest
 from _helpers import cli, make_ymca_angles
 
 from dance.core.errors import InputError
+from imitation.config import load_config
 from imitation.scorecard import THRESHOLDS, scorecard, scorecard_items
+from imitation.targets import load_targets
 
 
 @pytest.fixture(scope="module")
@@ -44,10 +46,32 @@ def test_every_target_is_scored_beside_its_baseline(card):
     assert table.count("\n| ") == 11 and ("✓" in table or "✗" in table)
 
 
-def test_a_rerun_trains_nothing_and_scores_the_same(card):
+def _performance(path):
+    """Ks as another performance: its scripted targets written as `dance angles` writes a capture's."""
+    targets = load_targets(load_config("ks"))
+    table = pd.DataFrame(targets.angles, columns=list(targets.joints))
+    table.insert(0, "step", range(targets.steps))
+    table.insert(0, "time", table["step"] * 0.05)
+    table["context"] = [targets.labels[c] for c in targets.context]
+    table.to_csv(path, index=False)
+    return path
+
+
+def test_a_rerun_trains_nothing_scores_the_same_and_watches_other_performances(card, tmp_path):
     again = scorecard("ks", seeds=1, epochs=6, out=card.dir, progress=False)
     assert again.comparison.ran == 0 and again.comparison.skipped == 5
     assert [c.value for c in again.cells] == [c.value for c in card.cells]
+    other = _performance(tmp_path / "take2.angles.csv")
+    watched = scorecard("ks", seeds=1, epochs=6, out=card.dir, performances=[other], progress=False)
+    assert watched.comparison.ran == 0 and len(watched.cells) == 13
+    cell = next(c for c in watched.cells if c.target == f"recognition without the label (performance 1: {other}): NMI")
+    recognised = json.loads((card.dir / "recognition" / "anneal-s0" / "performance-1" / "recognition.json").read_text())
+    assert cell.value == pytest.approx(recognised["nmi_winner_context"]) and recognised["steps"] == 120
+    bad = tmp_path / "legs.angles.csv"
+    pd.read_csv(other).drop(columns=["r_shoulder_x"]).to_csv(bad, index=False)
+    with pytest.raises(InputError, match="missing joint column"):
+        scorecard("ks", seeds=1, epochs=6, out=tmp_path / "never", performances=[bad], progress=False)
+    assert not (tmp_path / "never").exists()
 
 
 def test_one_movement_cannot_be_scored(tmp_path):
