@@ -388,23 +388,33 @@ def video(run_dir: Path, epoch: str, out: Path | None, size: str) -> None:
     _echo_summary(make_video(run_dir, epoch=epoch, out=out, size=size).summary_lines())
 
 
+def _table_options(f):
+    """The options `dance compare` and `dance scorecard` share: the seeds, epochs, settings and where runs go."""
+    options = [
+        click.option("--seeds", type=click.IntRange(min=1), default=5, show_default=True, metavar="N",
+                     help="Seeds 0 ... N-1 of every item."),
+        click.option("--epochs", type=click.IntRange(min=1), default=None, metavar="E",
+                     help="Epochs of every run  [default: the experiment's]"),
+        click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
+                     help="Override a config value of every run by its dotted key (repeatable)."),
+        click.option("--jobs", type=click.IntRange(min=1), default=1, show_default=True,
+                     help="Trainings at once (Ray tasks; a local Ray instance gets this many CPUs)."),
+        click.option("--address", default=None, metavar="HOST:PORT",
+                     help="Run on an existing Ray cluster (its head's address; see docs/search.md)  [default: local]"),
+    ]
+    for option in reversed(options):
+        f = option(f)
+    return f
+
+
 @main.command("compare")
 @click.argument("experiment", metavar="EXPERIMENT|CONFIG.toml")
 @click.option("--variants", required=True, metavar="A,B,...",
               help="Variants to compare (thesis, posterior, likelihood, conscience, anneal, hmm); an item may add "
                    "settings of its own with '+', e.g. anneal+modules=6 or anneal+context=constant.")
-@click.option("--seeds", type=click.IntRange(min=1), default=5, show_default=True, metavar="N",
-              help="Seeds 0 ... N-1 of every variant.")
-@click.option("--epochs", type=click.IntRange(min=1), default=None, metavar="E",
-              help="Epochs of every run  [default: the experiment's]")
+@_table_options
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None, metavar="DIR",
               help="Folder for runs/, logs/, compare.csv and report.md  [default: compare/<experiment>]")
-@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
-              help="Override a config value of every run by its dotted key (repeatable).")
-@click.option("--jobs", type=click.IntRange(min=1), default=1, show_default=True,
-              help="Trainings at once (Ray tasks; a local Ray instance gets this many CPUs).")
-@click.option("--address", default=None, metavar="HOST:PORT",
-              help="Run on an existing Ray cluster (its head's address; see docs/search.md)  [default: local]")
 @click.option("--no-rrd", is_flag=True, help="Do not write each run's recording.rrd.")
 @click.option("--no-figures", is_flag=True, help="Do not run `dance analyze` on each run.")
 @click.option("--baselines", is_flag=True,
@@ -432,22 +442,13 @@ def compare(experiment: str, variants: str, seeds: int, epochs: int | None, out:
 
 @main.command("scorecard")
 @click.argument("experiment", metavar="EXPERIMENT|CONFIG.toml")
-@click.option("--seeds", type=click.IntRange(min=1), default=5, show_default=True, metavar="N",
-              help="Seeds 0 ... N-1 of every item.")
-@click.option("--epochs", type=click.IntRange(min=1), default=None, metavar="E",
-              help="Epochs of every run  [default: the experiment's]")
+@_table_options
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None, metavar="DIR",
               help="Folder for runs/, recognition/, scorecard.md and scorecard.json  [default: scorecard/<experiment>]")
-@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
-              help="Override a config value of every run by its dotted key (repeatable).")
 @click.option("--performance", "performances", multiple=True, type=click.Path(dir_okay=False, path_type=Path),
               metavar="FILE.angles.csv",
               help="Another performance of the same dance (`dance angles` over the same joints and movement names), "
                    "watched by every run with no label (repeatable).")
-@click.option("--jobs", type=click.IntRange(min=1), default=1, show_default=True,
-              help="Trainings at once (Ray tasks; a local Ray instance gets this many CPUs).")
-@click.option("--address", default=None, metavar="HOST:PORT",
-              help="Run on an existing Ray cluster (its head's address; see docs/search.md)  [default: local]")
 def scorecard_command(experiment: str, seeds: int, epochs: int | None, out: Path | None, sets: tuple[str, ...],
                       performances: tuple[Path, ...], jobs: int, address: str | None) -> None:
     """Do the modules earn their keep on this dance? Issue 13's targets, each beside its baseline.
@@ -457,9 +458,9 @@ def scorecard_command(experiment: str, seeds: int, epochs: int | None, out: Path
     context), watches every modules run with no label in the trained order and reordered,
     and scores: recognition NMI >= 0.8, boundary F1 >= 0.6, latency <= 3 steps (the nearest
     trained posture beside them); forgetting <= 0.5 x one module's; reordered tracking with
-    the feedback off <= one module's; the control's NMI < 0.3 in every seed. With
-    --performance, the same recognition cells on each other performance. Writes
-    DIR/scorecard.md and scorecard.json (and compare.csv, report.md); a rerun resumes.
+    the feedback off <= one module's; the control's NMI < 0.3 in every seed. Each other
+    performance given gets the same recognition cells. Writes DIR/scorecard.md and
+    scorecard.json (and compare.csv, report.md); a rerun resumes.
     """
     from imitation.experiments import read_experiment
 
