@@ -17,7 +17,7 @@ from imitation.targets import load_targets
 @pytest.fixture(scope="module")
 def card(tmp_path_factory):
     out = tmp_path_factory.mktemp("scorecard")
-    return scorecard("ks", seeds=1, epochs=6, out=out, progress=False)
+    return scorecard("ks", seeds=1, epochs=2, out=out, progress=False)
 
 
 def test_every_target_is_scored_beside_its_baseline(card):
@@ -58,11 +58,11 @@ def _performance(path):
 
 
 def test_a_rerun_trains_nothing_scores_the_same_and_watches_other_performances(card, tmp_path):
-    again = scorecard("ks", seeds=1, epochs=6, out=card.dir, progress=False)
+    again = scorecard("ks", seeds=1, epochs=2, out=card.dir, progress=False)
     assert again.comparison.ran == 0 and again.comparison.skipped == 5
     assert [c.value for c in again.cells] == [c.value for c in card.cells]
     other = _performance(tmp_path / "take2.angles.csv")
-    watched = scorecard("ks", seeds=1, epochs=6, out=card.dir, performances=[other], progress=False)
+    watched = scorecard("ks", seeds=1, epochs=2, out=card.dir, performances=[other], progress=False)
     assert watched.comparison.ran == 0 and len(watched.cells) == 13
     cell = next(c for c in watched.cells if c.target == f"recognition without the label (performance 1: {other}): NMI")
     recognised = json.loads((card.dir / "recognition" / "anneal-s0" / "performance-1" / "recognition.json").read_text())
@@ -70,7 +70,7 @@ def test_a_rerun_trains_nothing_scores_the_same_and_watches_other_performances(c
     bad = tmp_path / "legs.angles.csv"
     pd.read_csv(other).drop(columns=["r_shoulder_x"]).to_csv(bad, index=False)
     with pytest.raises(InputError, match="missing joint column"):
-        scorecard("ks", seeds=1, epochs=6, out=tmp_path / "never", performances=[bad], progress=False)
+        scorecard("ks", seeds=1, epochs=2, out=tmp_path / "never", performances=[bad], progress=False)
     assert not (tmp_path / "never").exists()
 
 
