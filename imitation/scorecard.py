@@ -67,8 +67,8 @@ class Cell:
 
     target: str
     value: float | None
-    baseline: float | None  # the number the threshold compares with, where it is relative
-    baseline_what: str  # what the baseline is ("" where the threshold is absolute)
+    baseline: float | None  # the baseline's number: what a relative threshold compares with, else shown beside
+    baseline_what: str  # what the baseline is ("" where there is none)
     threshold: str  # the target in words, e.g. "≥ 0.8"
     met: bool | None  # None: not measurable (a value missing)
     seeds: list[float | None]  # the value per seed
@@ -188,7 +188,7 @@ def scorecard(experiment: str, *, seeds: int = 5, epochs: int | None = None, out
     for row in result.rows:
         by_item.setdefault(row["item"], []).append(row)
     rows = {role: sorted(by_item.get(item, []), key=lambda r: r["seed"]) for role, item in items.items()}
-    watched = _watch(out, [_run_name(items["modules"], s) for s in range(seeds)], performances, progress)
+    watched = _watch(out, [run.name for run in result.runs if run.item == items["modules"]], performances, progress)
     cells = _cells(rows, watched)
     report = {"experiment": experiment, "seeds": seeds, "items": items, "thresholds": THRESHOLDS,
               "reorder_seed": REORDER_SEED, "performances": [str(f) for f in performances],
@@ -199,10 +199,6 @@ def scorecard(experiment: str, *, seeds: int = 5, epochs: int | None = None, out
 
 
 # ------------------------------------------------------------------------------ watching
-
-
-def _run_name(item: str, seed: int) -> str:
-    return f"{safe_name(item, 'variant item')}-s{seed}"
 
 
 def _watch(out: Path, run_names: list[str], performances: list[Path], progress: bool) -> dict[str, list[dict]]:

@@ -436,6 +436,7 @@ def train(
     robot = _robot_for(config)
     targets = load_targets(config, robot)
     config = run_config(config, targets)
+    n_movements = len(movement_segments(targets.context))
     spec = architecture_spec(config, targets)
     given_empty = out is not None and Path(out).is_dir()
     files = _new_run_dir(Path(out) if out is not None else None, config, Path(base_dir))
@@ -451,7 +452,7 @@ def train(
         baseline = _feedback_only_mae(imitator)
         metrics = np.zeros((config.run.epochs, len(metric_columns(spec.n_modules)) - 1))
         run = Run(files.path, config, spec, targets, imitator, 0, metrics, baseline,
-                  block_errors=_block_errors(len(movement_segments(targets.context))) if config.run.curriculum == "sequential" else None)
+                  block_errors=_block_errors(n_movements) if config.run.curriculum == "sequential" else None)
         timing = Timing(datetime.now(UTC).isoformat(timespec="seconds"), 0.0)
         _write_checkpoint(run, timing)
     except BaseException:
