@@ -35,6 +35,15 @@ as ``run_epoch`` below executes it:
 Everything learnt at step t is gated by the responsibilities λ_t that mixed the command
 u_t whose consequences the errors measure.
 
+Inverse target (``inverse_target``). The inverse error above is the thesis': every module
+corrects the mixed command, so modules that share a step learn to complete each other, and
+one of them alone no longer performs what they learnt together ("mixture", the default).
+``"own"`` gives module i the whole command instead, the mixture plus its correction, as
+MOSAIC's inverse models learn towards the motor command sent (Haruno, Wolpert & Kawato
+2001) and as Jacobs et al.'s (1991) competing experts each learn the whole target:
+error_i = (u_fb,t+1 + Σ_k λ_t^k u_t^k − u_t^i) / 2M (per joint with its group's λ). With
+one module, or one module per step, the two are the same.
+
 Speed. One epoch is one call of the numba-compiled ``run_epoch``, which also steps the
 physics: it calls MuJoCo's C ``mj_step`` through its address (``Plant``), 13 times per
 control step, on the same ``MjModel``/``MjData`` the Python bindings use — bit-identical
@@ -100,6 +109,10 @@ than an untrained one). F and N change only while learning. With an onset τ_γ
 (``ownership_onset`` > 0) the prior grows as γ_e = γ (1 − e^(−e/τ_γ)) over the epochs e learnt so
 far, so the modules first learn every movement together and the prior then parts them (for
 movements learnt together; docs/results.md, "Targets (issue 13)").
+``ownership_exclusive`` keeps each context to its main module as well: in context c module i is
+penalised by at least max_j F[c, j] − F[c, i], what it owns of c less than c's main module, so a
+movement learnt alone keeps one module instead of leaning on a free one that a later movement
+then takes (docs/results.md, "Each movement one module").
 
 Normalising the priors across modules (p^i / Σ_j p^j) is no variant: the common factor
 cancels in (5.3), so λ would not change.
@@ -283,6 +296,8 @@ RP_INPUTS = ("context", "context+state")
 INVERSE_INPUTS = ("target", "change")
 #: whose direct weights the inverse models use (``skip_sharing``)
 SKIP_SHARINGS = ("own", "shared", "both")
+#: what each inverse model learns towards (``inverse_target``, module docstring "Inverse target")
+INVERSE_TARGETS = ("mixture", "own")
 
 # what the responsibility predictor is trained towards (see the module docstring)
 RPT_LEARNING, RPT_POSTERIOR, RPT_LIKELIHOOD = 0, 1, 2
@@ -324,7 +339,9 @@ IP_INV_INPUT = 16
 IP_SKIP = 17
 IP_GROUPS = 18  # G: the joint groups with their own responsibilities (≤ 1: one λ for the body)
 IP_SKIP_SHARED = 19  # where the direct weights every module shares start (``skip_sharing``), or −1
-N_IP = 20  # then ip[N_IP + j] = the group of joint j, one entry per joint
+IP_INV_TARGET = 20  # INVERSE_TARGETS.index(inverse_target)
+IP_OWN_EXCLUSIVE = 21  # 1: the ownership prior also keeps each context to its main module
+N_IP = 22  # then ip[N_IP + j] = the group of joint j, one entry per joint
 # float parameters of the kernel (fp[...])
 FP_K, FP_M, FP_SIGMA, FP_P, FP_RATE_FWD, FP_RATE_INV, FP_RATE_RP = 0, 1, 2, 3, 4, 5, 6
 FP_BALANCE, FP_USAGE_RATE, FP_SIGMA_START, FP_SIGMA_EPOCHS, FP_SWITCH = 7, 8, 9, 10, 11
@@ -413,6 +430,7 @@ class ArchitectureSpec:
     inverse_skip: bool = False  # the inverse models' direct weights v'_j → y_j (module docstring)
     skip_sharing: str = "own"  # the direct weights: each module its own, one set "shared", or "both" (docstring)
     skip_shared_epochs: float = 0.0  # τ_s: the shared set learns at δ e^(−e/τ_s) (0: throughout)
+    inverse_target: str = "mixture"  # each inverse model corrects the mixed command, or learns the whole one ("own")
     output_headroom: float = 1.0  # H: the inverse outputs span ±H·M, each module's command clipped to ±M
     feedback_gain_end: float | None = None  # K_end of the feedback fade (None: no fade)
     feedback_epochs: float = 1000.0  # τ_K of the fade, in epochs
@@ -434,6 +452,7 @@ class ArchitectureSpec:
     switch_prior: float = 0.1  # α of the temporal prior
     ownership: float = 0.0  # γ of the ownership prior (0: off)
     ownership_onset: float = 0.0  # τ_γ of its onset γ (1 − e^(−e/τ_γ)), in epochs (0: γ from the start)
+    ownership_exclusive: bool = False  # also penalise in each context the modules that own less of it than its main one
     command_noise: float = 0.0  # σ_u (rad/s) of the motor noise while learning (0: off)
     adaptive_noise: bool = False  # σ_u,j = the RMS of u_fb,j in the last learning epoch (the learner's error)
     noise_seed: int = 0  # seed of the motor noise (the run's seed)
@@ -582,6 +601,8 @@ class ArchitectureSpec:
             raise ValueError("inverse_skip needs the change input")
         if self.skip_sharing not in SKIP_SHARINGS:
             raise ValueError(f"unknown skip sharing {self.skip_sharing!r}; one of {', '.join(SKIP_SHARINGS)}")
+        if self.inverse_target not in INVERSE_TARGETS:
+            raise ValueError(f"unknown inverse target {self.inverse_target!r}; one of {', '.join(INVERSE_TARGETS)}")
         groups = self.joint_groups or (0,) * self.n_joints
         if len(groups) != self.n_joints or sorted(set(groups)) != list(range(self.n_groups)):
             raise ValueError(f"joint_groups must give each of the {self.n_joints} joints a group 0 … G − 1, "
@@ -608,6 +629,8 @@ class ArchitectureSpec:
         ip[IP_INV_INPUT] = INVERSE_INPUTS.index(self.inverse_input)
         ip[IP_SKIP] = self.skip_offset
         ip[IP_SKIP_SHARED] = self.shared_skip_offset
+        ip[IP_INV_TARGET] = INVERSE_TARGETS.index(self.inverse_target)
+        ip[IP_OWN_EXCLUSIVE] = int(self.ownership_exclusive)
         return ip
 
     def fparams(self) -> np.ndarray:
@@ -912,6 +935,7 @@ def _learn(w, g, nets, ip, fp, t, targets_rad, log, err, d_h, d_prev, lik, pair,
     lam_l = log.lam_learn[t]
     rp_target = ip[IP_RP_TARGET]
     grouped = ip[IP_GROUPS] > 1
+    own_target = ip[IP_INV_TARGET] == 1
     # the shared direct weights' rate factor e^(−e/τ_s) (τ_s > 0), e = epochs learnt: once per step, not per module
     fade = math.exp(-w[ip[IP_STATE]] / fp[FP_SKIP_SHARED_EPOCHS]) if fp[FP_SKIP_SHARED_EPOCHS] > 0.0 else 1.0
     for i in range(n):
@@ -930,6 +954,8 @@ def _learn(w, g, nets, ip, fp, t, targets_rad, log, err, d_h, d_prev, lik, pair,
                 err[j] = fp[FP_K] * (targets_rad[t, j] - log.theta[t + 1, j]) / (2.0 * M * fp[FP_HEADROOM])
             else:
                 err[j] = log.u_fb[t + 1, j] / (2.0 * M * fp[FP_HEADROOM])
+            if own_target:  # towards the whole command: + (Σ_k λ_t^k u_t^k − u_t^i)/2MH
+                err[j] += (log.u[t, j] - log.u_fb[t, j] - log.u_mod[t, i, j]) / (2.0 * M * fp[FP_HEADROOM])
             if grouped:
                 err[j] *= learn_joint[j, i]
         _backprop(w, g, nets, 3 * i + INV, t, depth, ip[IP_MEMORY + INV], log, err, fp[FP_RATE_INV] * gate,
@@ -971,12 +997,18 @@ def _context_of(y):
 
 
 @numba.njit(cache=True)
-def _owned(w, own, n, nc, c, i):
-    """o_c^i = max over the other contexts seen (N > 0) of module i's mean λ F[c′, i]."""
+def _owned(w, own, n, nc, c, i, exclusive):
+    """o_c^i = max over the other contexts seen (N > 0) of module i's mean λ F[c′, i]; ``exclusive``:
+    and at least max_j F[c, j] − F[c, i], what module i owns of c less than c's main module."""
     o = 0.0
     for k in range(nc):
         if k != c and w[own + nc * n + k] > 0.0:
             o = max(o, w[own + k * n + i])
+    if exclusive and w[own + nc * n + c] > 0.0:
+        top = 0.0
+        for j in range(n):
+            top = max(top, w[own + c * n + j])
+        o = max(o, top - w[own + c * n + i])
     return o
 
 
@@ -1000,7 +1032,7 @@ def _priors(ip, fp, w, t, c, nc, gamma, log, a, temporal):
         if temporal and ip[IP_TEMPORAL] and t > 0:
             v += math.log(max((1.0 - alpha) * log.lam[t - 1, i] + alpha / n, _TINY))
         if c >= 0:
-            v -= gamma * _owned(w, own, n, nc, c, i)
+            v -= gamma * _owned(w, own, n, nc, c, i, ip[IP_OWN_EXCLUSIVE] == 1)
         a[i] = v
 
 

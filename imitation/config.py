@@ -37,6 +37,7 @@ from sim.robot import RobotConfig
 from .architecture import (
     COUPLINGS,
     INVERSE_INPUTS,
+    INVERSE_TARGETS,
     LEARNING_MODES,
     NETWORK_KINDS,
     RP_INPUTS,
@@ -328,6 +329,11 @@ class ArchitectureSection:
     # together first and then each refines its own ("both"); 0: the shared set learns throughout
     # (the shipped experiments: 100)
     skip_shared_epochs: float = field(default=0.0, metadata=meta(ge=0))
+    # what each inverse model learns towards: "mixture" (the thesis: the feedback error of the
+    # mixed command, so the modules a step shares correct each other) or "own" (the whole
+    # command, mixture plus feedback error, as in MOSAIC and Jacobs et al.'s competitive
+    # experts: each module alone can perform what it learnt; imitation/architecture.py, "Inverse target")
+    inverse_target: str = field(default="mixture", metadata=meta(choices=INVERSE_TARGETS))
     # K_end (1/s): K applied to the robot fades from feedback_gain to this (None: no fade); the
     # inverse models' error keeps feedback_gain (imitation/architecture.py, "Feedback fade")
     feedback_gain_end: float | None = field(default=None, metadata=meta(ge=0))
@@ -369,6 +375,10 @@ class ArchitectureSection:
     # τ_γ (epochs) of the ownership prior's onset, γ·(1 − e^(−epoch/τ_γ)): the modules first learn every
     # movement together, then the prior parts them (0: γ from the first epoch)
     ownership_onset: float = field(default=0.0, metadata=meta(ge=0, symbol="τ_γ"))
+    # true: the ownership prior also keeps each context to its main module (the one with the largest
+    # mean λ there): the others are penalised by how much less of it they own, so no module a
+    # movement shares while learnt alone is taken from it when a later movement claims that module
+    ownership_exclusive: bool = False
     # σ_u (rad/s) of the motor noise added to the robot's command while learning (0: off);
     # "auto": per joint the RMS of the feedback command in the last learning epoch (the learner's error)
     command_noise: float | str = field(default=0.0, metadata=meta(parse=_command_noise, symbol="σ_u"))
@@ -765,6 +775,7 @@ def architecture_spec(config: ExperimentConfig, targets: Targets) -> Architectur
         inverse_skip=a.inverse_skip,
         skip_sharing=a.skip_sharing,
         skip_shared_epochs=a.skip_shared_epochs,
+        inverse_target=a.inverse_target,
         sigma=a.sigma,
         error_proportion=a.error_proportion,
         rate_forward=a.learning_rate_forward,
@@ -783,6 +794,7 @@ def architecture_spec(config: ExperimentConfig, targets: Targets) -> Architectur
         switch_prior=a.switch_prior,
         ownership=a.ownership,
         ownership_onset=a.ownership_onset,
+        ownership_exclusive=a.ownership_exclusive,
         command_noise=0.0 if a.command_noise == "auto" else a.command_noise,
         adaptive_noise=a.command_noise == "auto",
         noise_seed=config.run.seed,

@@ -9,7 +9,8 @@ resumable) trains five items, each over seeds 0 … N−1:
 ``one module``           one module with the n modules' hidden units (``compare.one_module_item``);
 ``sequential``           the experiment learnt one movement after another (``run.curriculum =
                          "sequential"``) with the ownership prior from the first epoch
-                         (``ownership = "auto"``, ``ownership_onset = 0``, ``balance = 0``);
+                         (``ownership = "auto"``, ``ownership_onset = 0``, ``ownership_exclusive =
+                         true``, ``balance = 0``);
 ``sequential, one module``  the same curriculum for one module of the same size;
 ``constant context``     the experiment given a constant input instead of the label
                          (``targets.context = "constant"``), the control.
@@ -129,7 +130,7 @@ def scorecard_items(experiment: str, sets: Sequence[str] = ()) -> dict[str, str]
         "modules": variant,
         "one_module": one,
         "sequential": f"{variant}+run.curriculum=sequential+architecture.ownership=auto"
-                      "+architecture.ownership_onset=0+architecture.balance=0",
+                      "+architecture.ownership_onset=0+architecture.ownership_exclusive=true+architecture.balance=0",
         "sequential_one_module": f"{one}+run.curriculum=sequential",
         "control": f"{variant}+targets.context=constant",
     }

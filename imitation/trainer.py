@@ -445,7 +445,7 @@ def train(
         if progress:
             _say_if_compiling()
             if config.run.curriculum == "sequential" and spec.n_modules > 1 and not (
-                    spec.ownership > 0 and spec.ownership_onset == 0 and spec.balance == 0):
+                    spec.ownership > 0 and spec.ownership_onset == 0 and spec.ownership_exclusive and spec.balance == 0):
                 print(SEQUENTIAL_NOTE, file=sys.stderr, flush=True)
         imitator = Imitator(spec, robot, targets, spec.init_weights(config.run.seed))
         _babble(imitator, config)
@@ -472,7 +472,8 @@ COMPILING_NOTE = "compiling the training kernels (once per install, about 30 s).
 #: conscience is off (docs/results.md, "The ownership prior")
 SEQUENTIAL_NOTE = ("note: movements in sequence keep their modules only with the ownership prior from the start and "
                    "no conscience (--set architecture.ownership=auto --set architecture.ownership_onset=0 "
-                   "--set architecture.balance=0); otherwise a new movement overwrites a learnt module")
+                   "--set architecture.ownership_exclusive=true --set architecture.balance=0); otherwise a new "
+                   "movement overwrites a learnt module")
 
 
 def new_imitator(config: ExperimentConfig) -> Imitator:

@@ -99,6 +99,7 @@ def reference_epochs(spec: ArchitectureSpec, targets: Targets, w: np.ndarray, ep
     owned_mean = w[off + 1 + n:off + 1 + n + C * n].reshape(C, n) if spec.ownership > 0 else None  # views into w
     owned_steps = w[off + 1 + n + C * n:off + 1 + n + C * n + C] if spec.ownership > 0 else None
     groups = np.asarray(spec.joint_groups or (0,) * spec.n_joints)
+    own_target = spec.inverse_target == "own"  # each module towards the whole command (mixture + feedback error)
     logs = []
     for epoch in range(epochs):
         sigma = spec.sigma
@@ -124,7 +125,10 @@ def reference_epochs(spec: ArchitectureSpec, targets: Targets, w: np.ndarray, ep
             if owned_mean is not None and c >= 0:  # ownership: −γ max over other seen contexts of F[c', i]
                 others = [k for k in range(C) if k != c and owned_steps[k] > 0]
                 gamma = spec.ownership * (1.0 - math.exp(-epoch / spec.ownership_onset) if spec.ownership_onset > 0 else 1.0)
-                a = a - gamma * (owned_mean[others].max(axis=0) if others else np.zeros(n))
+                o = owned_mean[others].max(axis=0) if others else np.zeros(n)
+                if spec.ownership_exclusive and owned_steps[c] > 0:  # and what each owns of c less than its main module
+                    o = np.maximum(o, owned_mean[c].max() - owned_mean[c])
+                a = a - gamma * o
             evidence = np.zeros(n) if sq_prev is None else -sq_prev.sum(axis=1) / (2 * sigma**2)  # t = 0: the priors
             lik = np.exp(evidence - evidence.max())
             lik /= lik.sum()
@@ -150,6 +154,7 @@ def reference_epochs(spec: ArchitectureSpec, targets: Targets, w: np.ndarray, ep
                     for i in range(n)]
             theta = robot.step(u)
             x_next = robot.scale(theta)
+            u_fb_t = u_fb  # the feedback part of u: u − u_fb,t is the modules' mixed command
             u_fb = K * (targets.angles[t] - theta)  # (5.4)
             lam_l = _proportioned(lam, P)
             learn_joint = np.array([_proportioned(row, P) for row in lam_joint])  # (J, n): each output's gate
@@ -164,7 +169,7 @@ def reference_epochs(spec: ArchitectureSpec, targets: Targets, w: np.ndarray, ep
                 gate = learn_joint[:, i] if spec.n_groups > 1 else lam_l[i]
                 for kind, y, err, scale in (
                     (FWD, xhat[i], (x_next - xhat[i]) * gate, rates[FWD]),
-                    (INV, y_inv[i], u_fb / (2 * M) * gate, rates[INV]),
+                    (INV, y_inv[i], (u_fb + (u - u_fb_t - u_mod[i] if own_target else 0.0)) / (2 * M) * gate, rates[INV]),
                     (RP, np.array([p[i]]), np.array([rp_target[i] - p[i]]), rates[RP]),
                 ):
                     dw = nets.change((i, kind), t, y, err, scale)

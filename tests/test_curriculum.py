@@ -186,6 +186,22 @@ def test_bad_curriculum_values_fail_in_one_line(tmp_path):
         reorder_targets(load_targets(load_config("ks")), [0, 0])
 
 
+def test_exclusive_ownership_keeps_a_movement_learnt_alone_to_one_module_and_nothing_is_forgotten(tmp_path):
+    """Without ``ownership_exclusive`` the left K, learnt alone, leans on the free module that the right K
+    then takes, and is forgotten; with it the left K keeps one module and its error does not change.
+    (Each module its own servo: a shared one still learning in these 30 epochs would move both.)"""
+    sets = ("architecture.ownership=auto", "architecture.ownership_onset=0", "architecture.balance=0",
+            "architecture.skip_sharing=own", "architecture.skip_shared_epochs=0")
+    forgetting, owned = {}, {}
+    for exclusive in (False, True):
+        run = _train(tmp_path, f"x{exclusive}", "sequential", *sets, f"architecture.ownership_exclusive={str(exclusive).lower()}")
+        forgetting[exclusive] = json.loads((run / "curriculum.json").read_text())["movements"][0]["forgetting"]
+        owned[exclusive] = load_run(run).imitator.ownership
+    assert owned[False][0].min() > 0.1 and forgetting[False]["feedforward"] > 0.1  # shared, then taken
+    assert owned[True][0].min() < 1e-3 and owned[True][1].min() < 1e-12
+    assert forgetting[True] == {"feedback": 0.0, "feedforward": 0.0}
+
+
 def test_a_sequential_run_without_the_ownership_prior_says_how_to_keep_the_movements(tmp_path, capsys):
     sets = ["run.curriculum=sequential", "run.rrd=false"]
     train(load_config("ks", sets, epochs=4), tmp_path / "plain", progress=True)  # the shipped onset and conscience
@@ -193,5 +209,8 @@ def test_a_sequential_run_without_the_ownership_prior_says_how_to_keep_the_movem
     train(load_config("ks", [*sets, "architecture.ownership=0"], epochs=4), tmp_path / "none", progress=True)
     assert SEQUENTIAL_NOTE in capsys.readouterr().err
     owned = [*sets, "architecture.ownership=auto", "architecture.ownership_onset=0", "architecture.balance=0"]
-    train(load_config("ks", owned, epochs=4), tmp_path / "owned", progress=True)
+    train(load_config("ks", owned, epochs=4), tmp_path / "shared", progress=True)  # a module may still share a movement
+    assert SEQUENTIAL_NOTE in capsys.readouterr().err
+    train(load_config("ks", [*owned, "architecture.ownership_exclusive=true"], epochs=4), tmp_path / "owned",
+          progress=True)
     assert SEQUENTIAL_NOTE not in capsys.readouterr().err

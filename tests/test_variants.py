@@ -33,7 +33,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def _problem(variant: str, learning: str = "online", rp_input: str = "context", steps: int = 24,
-             ownership: float = 0.0, ownership_onset: float = 0.0, groups: tuple[int, ...] = ()):
+             ownership: float = 0.0, ownership_onset: float = 0.0, groups: tuple[int, ...] = (), **more):
     joints = ("r_shoulder_x", "r_elbow_x")
     t = np.arange(steps)
     angles = np.stack([-0.5 + 0.4 * np.sin(t / 6.0), 0.6 + 0.3 * np.sin(t / 4.0)], axis=1)
@@ -45,25 +45,29 @@ def _problem(variant: str, learning: str = "online", rp_input: str = "context", 
         rp=NetShape(rp_in, 2, 1), variant=variant, feedback_gain=3.0, output_gain=2.5, sigma=0.15,
         error_proportion=4.0, rate_forward=0.3, rate_inverse=0.4, rate_rp=0.5, learning=learning, rp_input=rp_input,
         balance=0.7, usage_rate=0.05, sigma_start=0.6, sigma_epochs=2.0, switch_prior=0.2, ownership=ownership,
-        ownership_onset=ownership_onset, joint_groups=groups,
+        ownership_onset=ownership_onset, joint_groups=groups, **more,
     )
     return targets, spec
 
 
-@pytest.mark.parametrize("variant,learning,rp_input,ownership,onset,groups", [
-    *((v, "online", "context", 0.0, 0.0, ()) for v in VARIANTS if v != "thesis"),
-    ("hmm", "batch", "context+state", 0.0, 0.0, ()),
-    ("thesis", "batch", "context", 0.0, 0.0, ()),
-    ("thesis", "online", "context", 2.5, 0.0, ()),
-    ("anneal", "online", "context", 2.5, 0.0, ()),
-    ("anneal", "online", "context", 2.5, 0.7, ()),
-    ("thesis", "online", "context", 0.0, 0.0, (0, 1)),  # a λ per joint
-    ("hmm", "batch", "context", 2.5, 0.7, (1, 0)),
+@pytest.mark.parametrize("variant,learning,rp_input,ownership,onset,groups,more", [
+    *((v, "online", "context", 0.0, 0.0, (), {}) for v in VARIANTS if v != "thesis"),
+    ("hmm", "batch", "context+state", 0.0, 0.0, (), {}),
+    ("thesis", "batch", "context", 0.0, 0.0, (), {}),
+    ("thesis", "online", "context", 2.5, 0.0, (), {}),
+    ("anneal", "online", "context", 2.5, 0.0, (), {}),
+    ("anneal", "online", "context", 2.5, 0.7, (), {}),
+    ("anneal", "online", "context", 2.5, 0.0, (), {"ownership_exclusive": True}),
+    ("anneal", "online", "context", 0.0, 0.0, (), {"inverse_target": "own"}),
+    ("thesis", "online", "context", 0.0, 0.0, (0, 1), {}),  # a λ per joint
+    ("hmm", "batch", "context", 2.5, 0.7, (1, 0), {"inverse_target": "own"}),
 ])
-def test_every_variant_equals_its_equations(variant, learning, rp_input, ownership, onset, groups):
+def test_every_variant_equals_its_equations(variant, learning, rp_input, ownership, onset, groups, more):
     """The compiled epoch of each variant (and with the ownership prior, from the start or with
-    its onset, and with responsibilities per joint) equals the NumPy transcription, over 3 learning epochs."""
-    targets, spec = _problem(variant, learning, rp_input, ownership=ownership, ownership_onset=onset, groups=groups)
+    its onset, keeping each context to its main module, with responsibilities per joint, and with
+    each inverse model learning the whole command) equals the NumPy transcription, over 3 learning epochs."""
+    targets, spec = _problem(variant, learning, rp_input, ownership=ownership, ownership_onset=onset, groups=groups,
+                             **more)
     w0 = spec.init_weights(5)
     imitator = Imitator(spec, Robot(targets.joints), targets, w0.copy())
     logs = []
