@@ -243,10 +243,11 @@ def train(experiment: str | None, epochs: int | None, seed: int | None, out: Pat
     epochs/*.parquet, recording.rrd (open with `dance view RUN_DIR`) and summary.json.
     With --spawn or --connect URL the same recording streams to a viewer as it learns.
     """
-    from imitation.experiments import read_experiment
+    if experiment is not None and resume_dir is None:  # a wrong config or --set is named before the trainer loads
+        from imitation.config import load_config
 
-    if experiment is not None and resume_dir is None:
-        read_experiment(experiment)
+        load_config(experiment, sets, epochs=epochs, seed=seed, detail_every=detail_every,
+                    rrd=False if no_rrd else None)
     from dance.core.rrd import Sink
     from imitation.trainer import train_experiment
 
@@ -430,9 +431,9 @@ def compare(experiment: str, variants: str, seeds: int, epochs: int | None, out:
     module assignment of every seed, links to the runs' figures). Rerunning the same
     command skips finished runs and resumes killed ones.
     """
-    from imitation.experiments import read_experiment
+    from imitation.config import load_config
 
-    read_experiment(experiment)
+    load_config(experiment, sets, epochs=epochs)  # a wrong config or --set named before Ray and the trainer load
     from imitation.compare import compare as run_compare
 
     _echo_summary(run_compare(experiment, variants, seeds, epochs=epochs, out=out, sets=sets, jobs=jobs,
@@ -462,9 +463,9 @@ def scorecard_command(experiment: str, seeds: int, epochs: int | None, out: Path
     performance given gets the same recognition cells. Writes DIR/scorecard.md and
     scorecard.json (and compare.csv, report.md); a rerun resumes.
     """
-    from imitation.experiments import read_experiment
+    from imitation.config import load_config
 
-    read_experiment(experiment)
+    load_config(experiment, sets, epochs=epochs)  # a wrong config or --set named before Ray and the trainer load
     from imitation.scorecard import scorecard
 
     _echo_summary(scorecard(experiment, seeds=seeds, epochs=epochs, out=out, sets=sets, performances=performances,

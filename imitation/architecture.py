@@ -256,6 +256,23 @@ from numba.extending import intrinsic
 from dance.core.compat_mujoco import data_address, mj_step_address, model_address
 from sim.robot import Robot
 
+from .choices import (  # the named choices, re-exported
+    COUPLINGS,
+    FWD,
+    INV,
+    INVERSE_INPUTS,
+    INVERSE_TARGETS,
+    LEARNING_MODES,
+    NETWORK_KINDS,
+    RP,
+    RP_INPUTS,
+    RPT_LIKELIHOOD,
+    RPT_POSTERIOR,
+    SKIP_SHARINGS,
+    VARIANT_SCHEMES,
+    VARIANTS,
+    Scheme,
+)
 from .networks import NetShape, add_directs, direct_backward, elman_backward, elman_forward, largest_layer, n_params
 from .recognition import (
     DEFAULT_SETTINGS,
@@ -289,45 +306,6 @@ __all__ = [
     "run_epoch",
 ]
 
-COUPLINGS = ("paired", "efference")
-LEARNING_MODES = ("online", "batch")
-RP_INPUTS = ("context", "context+state")
-#: what the inverse models are given beside x_t: the target x'_t (the thesis) or the change to it
-INVERSE_INPUTS = ("target", "change")
-#: whose direct weights the inverse models use (``skip_sharing``)
-SKIP_SHARINGS = ("own", "shared", "both")
-#: what each inverse model learns towards (``inverse_target``, module docstring "Inverse target")
-INVERSE_TARGETS = ("mixture", "own")
-
-# what the responsibility predictor is trained towards (see the module docstring)
-RPT_LEARNING, RPT_POSTERIOR, RPT_LIKELIHOOD = 0, 1, 2
-
-
-class Scheme(NamedTuple):
-    """The mechanisms a variant switches on (module docstring)."""
-
-    rp_target: int  # RPT_*
-    conscience: bool  # usage balancing (β, η)
-    anneal: bool  # σ annealing (σ_0, τ)
-    temporal: bool  # temporal prior (α)
-    summary: str
-
-
-#: every variant, in the order of the docs; "thesis" is the 2006 scheme
-VARIANT_SCHEMES: dict[str, Scheme] = {
-    "thesis": Scheme(RPT_LEARNING, False, False, False, "2006: RP target λ̃ (error proportion), fixed σ"),
-    "posterior": Scheme(RPT_POSTERIOR, False, False, False, "RP trained towards the final responsibility λ"),
-    "likelihood": Scheme(RPT_LIKELIHOOD, False, False, False, "RP trained towards the likelihoods l/Σl"),
-    "conscience": Scheme(RPT_POSTERIOR, True, False, False, "posterior + usage balancing on λ"),
-    "anneal": Scheme(RPT_POSTERIOR, True, True, False, "conscience + annealed σ"),
-    "hmm": Scheme(RPT_POSTERIOR, True, True, True, "anneal + temporal prior from λ_{t-1} (HMM-MOSAIC)"),
-}
-VARIANTS = tuple(VARIANT_SCHEMES)
-
-# network kinds within a module; network k of module i is row 3·i + kind of the net table
-FWD, INV, RP = 0, 1, 2
-#: the names of the network kinds FWD, INV, RP (``ArchitectureSpec.memory`` lists them)
-NETWORK_KINDS = ("forward", "inverse", "rp")
 
 # integer parameters of the kernel (ip[...])
 IP_MODULES, IP_JOINTS, IP_DEPTH, IP_COUPLING = 0, 1, 2, 3

@@ -32,9 +32,8 @@ from dance.core.errors import InputError
 from dance.core.tomlfile import find_line, parse_toml
 from dance.core.typed_toml import FieldError, Meta, Wording, describe, load, meta, toml_fields
 from sim.joints import JOINT_NAMES, joint
-from sim.robot import RobotConfig
 
-from .architecture import (
+from .choices import (
     COUPLINGS,
     INVERSE_INPUTS,
     INVERSE_TARGETS,
@@ -43,13 +42,13 @@ from .architecture import (
     RP_INPUTS,
     SKIP_SHARINGS,
     VARIANTS,
-    ArchitectureSpec,
 )
 from .experiments import experiment_names, read_experiment
 from .metrics import HypothesisThresholds, change_points
-from .networks import parse_shape
+from .netshape import parse_shape
 
-if TYPE_CHECKING:  # the type only: targets are loaded by imitation.targets
+if TYPE_CHECKING:  # the types only: targets are loaded by imitation.targets, the spec built on demand
+    from .architecture import ArchitectureSpec
     from .targets import Targets
 
 __all__ = [
@@ -681,6 +680,8 @@ def resolve(config: ExperimentConfig, targets: Targets) -> ExperimentConfig:
             raise InputError(config.source, f"architecture.{key} "
                                             f"{_size_message(text, key, j, n_contexts, a.rp_input != 'context')}")
         nets[key] = str(shape)
+    from sim.robot import RobotConfig  # lazy import: MuJoCo only once a config is resolved for training
+
     rate = a.learning_rate
     resolved = replace(
         a,
@@ -757,6 +758,11 @@ def architecture_spec(config: ExperimentConfig, targets: Targets) -> Architectur
     InputError
         As ``resolve``.
     """
+    # lazy import: MuJoCo and the compiled kernels only once a spec is built, not to check a config
+    from sim.robot import RobotConfig
+
+    from .architecture import ArchitectureSpec
+
     a = resolve(config, targets).architecture
     return ArchitectureSpec(
         n_modules=a.modules,

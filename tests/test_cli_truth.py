@@ -295,7 +295,7 @@ print(json.dumps({"codes": codes, "heavy": heavy}))
 
 
 def test_wrong_inputs_are_refused_before_the_stage_is_imported(tmp_path):
-    """A wrong name or path is refused by the stage's own cheap check (one line, exit 2) before the
+    """A wrong name, path, config value or --set is refused by the stage's own cheap check (one line, exit 2) before the
     command imports SciPy, Rerun, Numba, MuJoCo, matplotlib or pandas: a fraction of a second, not
     the 2–3 s those imports take. One subprocess, so that no other test's imports count."""
     missing = tmp_path / "missing"
@@ -303,6 +303,9 @@ def test_wrong_inputs_are_refused_before_the_stage_is_imported(tmp_path):
              ["angles", "no-such-recording"], ["export", "no-such-recording", "--format", "trc"],
              ["train", "no-such-experiment"], ["train", str(missing / "mine.toml")],
              ["compare", "no-such-experiment", "--variants", "anneal"],
+             ["train", "ks", "--set", "architecture.sigma=-1"], ["train", "ks", "--set", "architecture.nope=1"],
+             ["compare", "ks", "--variants", "anneal", "--set", "run.epochs=0"],
+             ["scorecard", "ks", "--set", "architecture.variant=nope"],
              *([command, str(tmp_path)] for command in ("run", "recognize", "analyze", "video", "compose"))]
     done = subprocess.run([sys.executable, "-c", _REFUSE_BEFORE_IMPORTS, json.dumps(cases)], capture_output=True,
                           text=True, env=dance_env(), cwd=tmp_path, timeout=60)
@@ -311,4 +314,5 @@ def test_wrong_inputs_are_refused_before_the_stage_is_imported(tmp_path):
     assert report["codes"] == [2] * len(cases)
     assert len(errors) == len(cases) and all(line.startswith("error: ") for line in errors), errors
     assert "unknown file type .py" in errors[1] and "not a run directory" in errors[-1]
+    assert "architecture.sigma (σ) must be > 0" in errors[7] and "unknown key 'architecture.nope'" in errors[8]
     assert report["heavy"] == [], f"imported before the input was checked: {report['heavy']}"
