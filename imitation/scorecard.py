@@ -270,7 +270,8 @@ def _cells(rows: dict[str, list[dict]], watched: dict[str, list[dict]]) -> list[
 
 
 def _num(v: float | None) -> str:
-    return "–" if v is None else f"{v:.3f}"
+    """Three decimals; a value that rounds to zero reads 0.000, not −0.000 (forgetting of −1e-10°)."""
+    return "–" if v is None else f"{0.0 if round(v, 3) == 0 else v:.3f}"
 
 
 def _markdown(experiment: str, seeds: int, items: dict[str, str], cells: list[Cell]) -> str:
