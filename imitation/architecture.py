@@ -374,9 +374,11 @@ class ArchitectureSpec:
         One of ``RP_INPUTS``.
     balance, usage_rate, sigma_start, sigma_epochs, switch_prior
         β, η, σ_0, τ and α of the variants (module docstring).
-    ownership, ownership_onset
+    ownership, ownership_onset, ownership_exclusive
         γ of the ownership prior (module docstring); 0: off. τ_γ of its onset (epochs); 0: γ
-        from the first epoch.
+        from the first epoch. Whether it also keeps each context to its main module.
+    inverse_target
+        One of ``INVERSE_TARGETS``: what each inverse model learns towards (module docstring).
     command_noise, noise_seed
         σ_u (rad/s) of the motor noise added to the robot's command in learning epochs
         (module docstring, "Motor noise"), and its seed; 0: off.
