@@ -431,9 +431,9 @@ def compare(experiment: str, variants: str, seeds: int, epochs: int | None, out:
     module assignment of every seed, links to the runs' figures). Rerunning the same
     command skips finished runs and resumes killed ones.
     """
-    from imitation.config import load_config
+    from imitation.plan import plan
 
-    load_config(experiment, sets, epochs=epochs)  # a wrong config or --set named before Ray and the trainer load
+    plan(experiment, variants, seeds, epochs=epochs, sets=sets)  # a wrong item, config or --set before Ray loads
     from imitation.compare import compare as run_compare
 
     _echo_summary(run_compare(experiment, variants, seeds, epochs=epochs, out=out, sets=sets, jobs=jobs,

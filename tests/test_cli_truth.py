@@ -306,6 +306,7 @@ def test_wrong_inputs_are_refused_before_the_stage_is_imported(tmp_path):
              ["train", "ks", "--set", "architecture.sigma=-1"], ["train", "ks", "--set", "architecture.nope=1"],
              ["compare", "ks", "--variants", "anneal", "--set", "run.epochs=0"],
              ["scorecard", "ks", "--set", "architecture.variant=nope"],
+             ["compare", "ks", "--variants", "anneal+sigma=-1"], ["compare", "ks", "--variants", "anneal,nope"],
              *([command, str(tmp_path)] for command in ("run", "recognize", "analyze", "video", "compose"))]
     done = subprocess.run([sys.executable, "-c", _REFUSE_BEFORE_IMPORTS, json.dumps(cases)], capture_output=True,
                           text=True, env=dance_env(), cwd=tmp_path, timeout=60)
@@ -315,4 +316,5 @@ def test_wrong_inputs_are_refused_before_the_stage_is_imported(tmp_path):
     assert len(errors) == len(cases) and all(line.startswith("error: ") for line in errors), errors
     assert "unknown file type .py" in errors[1] and "not a run directory" in errors[-1]
     assert "architecture.sigma (σ) must be > 0" in errors[7] and "unknown key 'architecture.nope'" in errors[8]
+    assert "must be > 0" in errors[11] and "unknown variant 'nope'" in errors[12]
     assert report["heavy"] == [], f"imported before the input was checked: {report['heavy']}"
