@@ -42,11 +42,16 @@ from .metrics import epoch_mode_numbers
 from .rundir import CurriculumBlock, CurriculumMovement, CurriculumReport
 from .targets import Targets
 
-__all__ = ["FORGETTING_MODES", "Curriculum", "composite_targets", "curriculum_report", "epoch_order",
+__all__ = ["FORGETTING_MODES", "SEQUENTIAL_SETTINGS", "Curriculum", "composite_targets", "curriculum_report", "epoch_order",
            "movement_errors", "movement_order", "movement_segments", "reorder_targets", "run_config"]
 
 #: The test modes (``architecture.TEST_MODES``) each movement is measured in.
 FORGETTING_MODES = ("feedback", "feedforward")
+
+#: What a sequential curriculum needs to keep its movements (docs/training.md, "Curricula"): the
+#: ownership prior from the first epoch, each movement kept to one module, no conscience.
+SEQUENTIAL_SETTINGS = ("architecture.ownership=auto", "architecture.ownership_onset=0",
+                       "architecture.ownership_exclusive=true", "architecture.balance=0")
 
 
 def movement_segments(context: np.ndarray) -> list[tuple[int, int, int]]:

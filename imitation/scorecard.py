@@ -49,6 +49,7 @@ from dance.core.files import atomic_write_text, safe_name
 
 from .compare import RUNS, CompareResult, compare, one_module_item
 from .config import load_config
+from .curriculum import SEQUENTIAL_SETTINGS
 from .recognition import DEFAULT_SETTINGS
 from .recognize import recognize
 from .targets import load_targets, read_angles_csv
@@ -129,8 +130,7 @@ def scorecard_items(experiment: str, sets: Sequence[str] = ()) -> dict[str, str]
     return {
         "modules": variant,
         "one_module": one,
-        "sequential": f"{variant}+run.curriculum=sequential+architecture.ownership=auto"
-                      "+architecture.ownership_onset=0+architecture.ownership_exclusive=true+architecture.balance=0",
+        "sequential": "+".join((variant, "run.curriculum=sequential", *SEQUENTIAL_SETTINGS)),
         "sequential_one_module": f"{one}+run.curriculum=sequential",
         "control": f"{variant}+targets.context=constant",
     }

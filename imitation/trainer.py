@@ -68,6 +68,7 @@ from .babble import babble
 from .config import ExperimentConfig, architecture_spec, load_config, to_toml
 from .curriculum import (
     FORGETTING_MODES,
+    SEQUENTIAL_SETTINGS,
     Curriculum,
     curriculum_report,
     movement_errors,
@@ -471,8 +472,7 @@ COMPILING_NOTE = "compiling the training kernels (once per install, about 30 s).
 #: What a sequential run says at its start unless the ownership prior acts from the first epoch and the
 #: conscience is off (docs/results.md, "The ownership prior")
 SEQUENTIAL_NOTE = ("note: movements in sequence keep their modules only with the ownership prior from the start and "
-                   "no conscience (--set architecture.ownership=auto --set architecture.ownership_onset=0 "
-                   "--set architecture.ownership_exclusive=true --set architecture.balance=0); otherwise a new "
+                   f"no conscience ({' '.join(f'--set {s}' for s in SEQUENTIAL_SETTINGS)}); otherwise a new "
                    "movement overwrites a learnt module")
 
 
